@@ -256,6 +256,23 @@ class RoleEngine:
         """Drop a peer's estimate (it died); later broadcasts from it are taken afresh."""
         self._peers.pop(robot, None)
 
+    def mirror(self, mode: str, values: Mapping[str, Value]) -> None:
+        """Take on a mode and variable values from outside, running no action and no edge.
+
+        For a replica that mirrors an engine stepped elsewhere (team mode's world follows
+        each robot's reported task state with it); a stepped engine has no use for it.
+        AutomatonError, and nothing changed, if the mode or a variable is unknown.
+        """
+        if mode not in self.automaton.modes:
+            raise AutomatonError(f"robot {self.robot}: mirror: unknown mode {mode!r}")
+        unknown = sorted(set(values) - set(self._vars))
+        if unknown:
+            raise AutomatonError(f"robot {self.robot}: mirror: unknown variable {unknown[0]!r}")
+        self._vars.update(values)
+        self._leaf = self.automaton.leaf_of(mode)
+        self._chain = self.automaton.chain(self._leaf)
+        self._plan = self._plan_of(self._leaf)
+
     def next_deadline(self) -> float | None:
         """The earliest sim time at which the engine has timed work (retransmission)."""
         return self.reliable.next_deadline()

@@ -68,11 +68,14 @@ from wire.team import (
     REPORT_PEER_BACK,
     REPORT_PEER_LOST,
     REPORT_SENT_BY_NAME,
+    REPORT_STATE,
     REPORT_TRANSITION,
     RESEND,
     RESULT,
     WORLD,
     WORLD_ID,
+    MirrorValue,
+    encode_state,
     ready_key,
     result_key,
     robot_of,
@@ -90,6 +93,7 @@ SIGNALS = (signal.SIGTERM, signal.SIGINT)
 HOLD_MAX_S = 1.0
 KEPT_MAX = 20_000  # reports kept for resending (a few MB at most)
 PROBE_KEY = "tx_wall_s"  # stamped into State data when probing latency
+HEARTBEAT_PERIOD_S = 0.25  # sim s, for tasks whose engine broadcasts no states
 
 
 class TeamBus(Protocol):
@@ -115,8 +119,9 @@ class RobotConfig:
     start_timeout_wall_s: float = 60.0
     settle_wall_s: float = 0.2  # after seeing every peer, for their subscriptions to land
     linger_wall_s: float = 5.0  # after the result, at most, for the world's resend requests
-    heartbeat_period_s: float = 0.1  # for tasks whose engine broadcasts no states
+    heartbeat_period_s: float = HEARTBEAT_PERIOD_S  # for tasks whose engine sends no states
     probe: bool = False  # stamp States with the wall clock and histogram peers' latencies
+    mirror: tuple[str, ...] = ()  # engine variables to report (with the mode) when they change
 
 
 class Reporter:
@@ -152,6 +157,10 @@ class Reporter:
         """Report one engine event."""
         self.send(REPORT_EVENT, e.t_s, {"kind": _short(e.kind), "detail": _short(e.detail)})
 
+    def state(self, t_s: float, mode: str, values: Mapping[str, MirrorValue]) -> None:
+        """Report the engine's mode and mirrored variables (``wire.team.encode_state``)."""
+        self.send(REPORT_STATE, t_s, encode_state(mode, values))
+
 
 def _due(inbox: list[PeerMessage], now_s: float) -> tuple[list[PeerMessage], list[PeerMessage]]:
     """(due, held): a message sent at sim time t is due at the first step after t, as in
@@ -161,6 +170,12 @@ def _due(inbox: list[PeerMessage], now_s: float) -> tuple[list[PeerMessage], lis
     if len(due) == len(inbox):
         return inbox, []
     return due, [m for m in inbox if now_s <= m.t_s <= now_s + HOLD_MAX_S]
+
+
+def _phase(robot: int, peers: tuple[int, ...]) -> float:
+    """This robot's heartbeat phase, a fraction of the tick in [0.4, 0.9)."""
+    team = sorted({robot, *peers})
+    return 0.4 + 0.5 * team.index(robot) / len(team)
 
 
 def _short(text: str) -> str:
@@ -206,6 +221,11 @@ class RobotProcess:
         self.lossy = LossyBus(inner, netem, cfg.robot)
         self.liveness = Liveness(engine.peers, cfg.deadline_s)
         self.reporter = Reporter(bus, cfg.team, cfg.robot)
+        unknown = sorted(set(cfg.mirror) - set(engine.vars))
+        if unknown:
+            raise ValueError(f"robot {cfg.robot}: mirror: no engine variable {unknown[0]!r}")
+        # The (mode, mirrored values) last reported; None before the first step's report.
+        self._mirrored: tuple[str, tuple[MirrorValue, ...]] | None = None
         self.counters = {"steps": 0, "obs_stale": 0, "spoofed": 0, "from_lost": 0}
         self.exit_code = 0
         self.step_s_max = self.step_s_total = 0.0  # wall time inside steps, for the benchmark
@@ -220,6 +240,10 @@ class RobotProcess:
         self._own_heartbeat = engine.state_period_s is None
         self._next_beat_s = 0.0
         self._beats = 0
+        self._beat_pending: tuple[asyncio.TimerHandle, Observation] | None = None
+        self._beat_phase = _phase(cfg.robot, engine.peers)
+        self._last_obs_wall_s: float | None = None
+        self._obs_interval_wall_s = 0.0  # smoothed wall time between observations
         self._started = asyncio.Event()
         self._cpu0_s = self._wall0_s = 0.0
         self._done = asyncio.Event()
@@ -353,13 +377,42 @@ class RobotProcess:
             live = [m for m in live if type(m) is not State]
         result = self.engine.step(now_s, obs, live)
         self._send(result)
-        if self._own_heartbeat and now_s >= self._next_beat_s:
-            self._next_beat_s = now_s + self.cfg.heartbeat_period_s
-            self._beat(obs)
+        if self._own_heartbeat:
+            self._heartbeat(obs)
         self.counters["steps"] += 1
         return result
 
+    def _heartbeat(self, obs: Observation) -> None:
+        """Send this step's heartbeat if one is due, at this robot's phase of the tick.
+
+        The whole team steps at once on each tick's observations; heartbeats sent then would
+        all arrive while every robot is busy. Each robot sends its own a fraction of the wall
+        time between observations later (robots spread evenly over the tick's second half),
+        so they cross a quiet network. The stamp is still the step's sim time.
+        """
+        wall_s = time.monotonic()
+        if self._last_obs_wall_s is not None:
+            gap_s = min(wall_s - self._last_obs_wall_s, HOLD_MAX_S)
+            smooth = self._obs_interval_wall_s
+            self._obs_interval_wall_s = gap_s if smooth == 0.0 else 0.8 * smooth + 0.2 * gap_s
+        self._last_obs_wall_s = wall_s
+        if self._beat_pending is not None:  # the last one is still waiting: send it now
+            handle, late = self._beat_pending
+            handle.cancel()
+            self._beat(late)
+        if obs.t_s < self._next_beat_s:
+            return
+        self._next_beat_s = obs.t_s + self.cfg.heartbeat_period_s
+        delay_s = self._beat_phase * self._obs_interval_wall_s
+        if self._loop is None or delay_s <= 0.0:
+            self._beat(obs)
+        else:
+            self._beat_pending = (self._loop.call_later(delay_s, self._beat, obs), obs)
+
     def _beat(self, obs: Observation) -> None:
+        self._beat_pending = None
+        if self._done.is_set():
+            return
         self._beats += 1
         beat = State(self.cfg.robot, self._beats, obs.t_s, self.engine.mode, 0, obs.pose, obs.vel)
         self.bus.publish(state_key(self.cfg.team, self.cfg.robot), self._stamped(beat))
@@ -371,6 +424,14 @@ class RobotProcess:
                 self.bus.publish(state_key(team, me), self._stamped(msg))
             else:
                 self.bus.publish(event_key(team, me), msg)
+        mirror = self.cfg.mirror
+        if mirror:  # before the command: a world that has the command has this state too
+            values = self.engine.vars
+            state = (self.engine.mode, tuple(values[name] for name in mirror))
+            if state != self._mirrored:
+                self._mirrored = state
+                now_s = result.command.t_s
+                self.reporter.state(now_s, state[0], dict(zip(mirror, state[1], strict=True)))
         self.bus.publish(cmd_key(team, me), result.command)
         for t in result.transitions:
             self.reporter.transition(t)

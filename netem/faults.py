@@ -11,6 +11,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any
 
 from wire.messages import Ack, Event, State
 
@@ -145,6 +146,11 @@ class NetemConfig:
         # Read-only views, so a shared config cannot be changed under a running Netem.
         object.__setattr__(self, "per_kind", MappingProxyType(dict(self.per_kind)))
         object.__setattr__(self, "per_link", MappingProxyType(dict(self.per_link)))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled as its constructor's arguments (a robot process gets its config so)."""
+        args = (self.default, dict(self.per_kind), dict(self.per_link), self.loss_until_s)
+        return (NetemConfig, args)
 
     @classmethod
     def lossy(cls, loss_p: float, *, loss_until_s: float | None = None) -> NetemConfig:

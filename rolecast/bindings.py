@@ -13,8 +13,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from agent.automaton.model import Automaton, Value
+from agent.automaton.model import Value
 from agent.engine import RoleEngine
+from agent.spec import EngineSpec, build_all
 from rolecast.seeds import child_seed
 from scenarios.schema import Scenario
 from wire.body import Observation
@@ -34,10 +35,20 @@ class RunOptions:
 
 
 class Binding(Protocol):
-    """One task kind's composition."""
+    """One task kind's composition.
+
+    ``mirrored`` names the engine variables the binding's hooks read (``on_tick``,
+    ``summary``) besides the mode. In team mode the world's engines are replicas that never
+    step: each robot reports its mode and these variables whenever they change, and the world
+    sets them on its replica (``wire.team.REPORT_STATE``, ``RoleEngine.mirror``). Name only
+    discrete variables: a continuous one would be reported after every step.
+    """
 
     name: str
     exclusive: tuple[str, ...]
+    mirrored: tuple[str, ...]
+
+    def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]: ...
 
     def engines(self, sc: Scenario, opts: RunOptions) -> dict[int, RoleEngine]: ...
 
@@ -50,24 +61,26 @@ class Binding(Protocol):
     def summary(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> dict[str, Any]: ...
 
 
-def make_engine(
-    automaton: Automaton,
+def make_spec(
+    task: str,
     robot: int,
     team: list[int],
     params: dict[str, Any],
     seed: int,
     initial: Callable[..., tuple[str, Mapping[str, Value]]],
-) -> RoleEngine:
-    """One robot's engine, seeded from the run's root seed."""
+    state_period_s: float | None = 0.1,
+) -> EngineSpec:
+    """One robot's engine spec, seeded from the run's root seed."""
     mode, init_vars = initial(robot, team, params)
-    return RoleEngine(
-        automaton,
+    return EngineSpec(
+        task,
         robot,
-        team,
+        tuple(team),
         params,
-        initial=mode,
-        initial_vars=init_vars,
-        seed=child_seed(seed, "robot", robot),
+        mode,
+        init_vars,
+        child_seed(seed, "robot", robot),
+        state_period_s,
     )
 
 
@@ -76,20 +89,21 @@ class ManipulationBinding:
 
     name = "manipulation"
     exclusive: tuple[str, ...] = ("Lead",)
+    mirrored: tuple[str, ...] = ()  # its hooks read params and counters only
 
-    def engines(self, sc: Scenario, opts: RunOptions) -> dict[int, RoleEngine]:
-        """Every robot's manipulation engine."""
-        from agent import tasks
+    def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]:
+        """Every robot's manipulation engine, as data."""
         from agent.tasks import manipulation
         from rolecast import manip_setup
 
         params = manip_setup.engine_params(sc, {"comm": opts.comm, **opts.params})
-        automaton = tasks.build(manipulation.NAME)
         team = params["team"]
-        return {
-            r: make_engine(automaton, r, team, params, opts.seed, manipulation.initial_mode)
-            for r in team
-        }
+        initial = manipulation.initial_mode
+        return {r: make_spec(manipulation.NAME, r, team, params, opts.seed, initial) for r in team}
+
+    def engines(self, sc: Scenario, opts: RunOptions) -> dict[int, RoleEngine]:
+        """Every robot's manipulation engine."""
+        return build_all(self.specs(sc, opts))
 
     def attach(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> None:
         """End the run once the box's centre is in the goal."""

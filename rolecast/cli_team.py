@@ -103,12 +103,13 @@ def robot(
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
 ) -> None:
     """Run one robot: its role engine, stepped on the world's observations, over Zenoh."""
+    from agent.main import configure_logging
     from rolecast import team_compose
     from rolecast.bindings import RunOptions
     from rolecast.launcher import die_with_parent
 
     die_with_parent()
-    team_compose.configure_logging(logging.INFO if verbose else logging.WARNING)
+    configure_logging(logging.INFO if verbose else logging.WARNING)
     settings = _settings(mode, [] if mode == "client" else listen, connect)
     opts = RunOptions(seed=seed, loss_p=loss, comm=comm.value if comm else None)
     code = _guard(
@@ -140,13 +141,14 @@ def world(
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
 ) -> None:
     """Run the world: physics paced at rtf x wall clock; print the run's summary at the end."""
+    from agent.main import configure_logging
     from rolecast import team_compose
     from rolecast.bindings import RunOptions
     from rolecast.cli_run import print_trace
     from rolecast.launcher import die_with_parent
 
     die_with_parent()
-    team_compose.configure_logging(logging.INFO)
+    configure_logging(logging.INFO)
     settings = _settings(mode, [] if mode == "client" else listen, connect)
     opts = RunOptions(
         seed=seed, loss_p=loss, comm=comm.value if comm else None, duration_s_max=duration
@@ -193,6 +195,9 @@ def team_up(
     record: Path | None = typer.Option(
         None, help="Write one rerun recording (.rrd) of the run, merged from every process."
     ),
+    robot_nice: int = typer.Option(
+        5, min=0, max=19, help="Run robots this much below the world's CPU priority."
+    ),
 ) -> None:
     """Start world and robots as separate processes, print the summary, tear them down."""
     from rolecast.cli_run import print_trace
@@ -201,7 +206,7 @@ def team_up(
 
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
-        duration, timeout, record=record,
+        duration, timeout, record=record, robot_nice=robot_nice,
     )  # fmt: skip
     sc = _guard(lambda: resolved(scenario, seed))
     ids = sorted(r.id for r in sc.robots)

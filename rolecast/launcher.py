@@ -12,7 +12,9 @@ team spread over hosts.
 terminal reaches only the launcher, which then stops the children in order. Children are told
 the launcher's pid (``ROLECAST_PARENT_PID``) and ask the kernel to send them SIGTERM should the
 launcher die without cleaning up (``die_with_parent``), so even a SIGKILLed launcher leaves no
-team running.
+team running. Robots run ``robot_nice`` steps below the launcher's CPU priority (5 by default):
+on a machine with fewer cores than processes the world, which paces physics in real time,
+then gets the CPU first when it wakes, instead of queueing behind the team it waits for.
 
 *Teardown* (on success, failure, a crashed child, Ctrl-C, SIGTERM or SIGHUP, and at exit):
 SIGTERM to every child's process group, up to ``stop_timeout_s`` for them to end, then SIGKILL
@@ -51,6 +53,9 @@ if TYPE_CHECKING:
 PARENT_ENV = "ROLECAST_PARENT_PID"
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
+# The world paces physics in real time; when robots outnumber the cores it must get the CPU
+# first, or every robot waits on a late tick. Robots are the team's workload: nice 5.
+ROBOT_NICE = 5
 PR_SET_PDEATHSIG = 1
 Say = Callable[[str], None]
 
@@ -76,6 +81,11 @@ def die_with_parent() -> None:
         sys.exit(1)
 
 
+def _lower_priority(nice: int) -> None:
+    with contextlib.suppress(OSError):
+        os.nice(nice)
+
+
 @dataclass
 class Child:
     """One launched process."""
@@ -99,11 +109,17 @@ class Supervisor:
     stop_timeout_s: float = STOP_TIMEOUT_S
     children: list[Child] = field(default_factory=list)
 
-    def spawn(self, name: str, argv: list[str]) -> Child:
-        """Start a child in a new session; its stdout goes to our stderr (fd 2)."""
+    def spawn(self, name: str, argv: list[str], nice: int = 0) -> Child:
+        """Start a child in a new session (`nice` steps below our CPU priority); its stdout
+        goes to our stderr (fd 2)."""
         env = {**os.environ, PARENT_ENV: str(os.getpid())}
         proc = subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=2, env=env, start_new_session=True
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=2,
+            env=env,
+            start_new_session=True,
+            preexec_fn=(lambda: _lower_priority(nice)) if nice > 0 else None,
         )
         child = Child(name, argv, proc)
         self.children.append(child)
@@ -169,6 +185,7 @@ class TeamOptions:
     timeout_s: float | None = None
     probe: bool = False
     record: Path | None = None  # one rerun recording of the whole run (.rrd)
+    robot_nice: int = ROBOT_NICE  # robots run this much below the world's CPU priority
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -227,7 +244,9 @@ class Team:
             argv = ["robot", "--id", str(robot), str(o.scenario), *common, *expect]
             argv += [*robot_net(), "--probe"] if o.probe else robot_net()
             argv += [] if rec is None else _record_args(rec, rec.robot_part(robot))
-            self.robots[robot] = self.supervisor.spawn(f"robot {robot}", rolecast_argv(*argv))
+            self.robots[robot] = self.supervisor.spawn(
+                f"robot {robot}", rolecast_argv(*argv), nice=o.robot_nice
+            )
 
     def _network(self) -> tuple[list[str], Callable[[], list[str]]]:
         if self.opts.router:
@@ -275,6 +294,11 @@ class Team:
             raise TeamFailure(f"the router exited with code {code}")
         if child is not self.world and code != 0:
             self.say(f"{child.name} exited with code {code}; the team goes on without it")
+        codes = [c.proc.poll() for c in self.robots.values()]
+        failed = sorted({c for c in codes if c})
+        world_running = self.world is not None and self.world.proc.poll() is None
+        if world_running and codes and None not in codes and 0 not in codes:
+            raise TeamFailure(f"every robot failed (exit codes {failed})")
 
     def _let_robots_finish(self, timeout_s: float = 5.0) -> None:
         deadline = time.monotonic() + timeout_s

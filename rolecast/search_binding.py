@@ -25,8 +25,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from agent import tasks
 from agent.engine import RoleEngine
+from agent.spec import EngineSpec, build_all
 from agent.tasks import search
 from agent.tasks.search_flows import (
     COMMITMENTS,
@@ -37,7 +37,6 @@ from agent.tasks.search_flows import (
     SearchConfig,
     make_config,
 )
-from rolecast.seeds import child_seed
 from scenarios.geometry import bounding_radius
 from scenarios.schema import Scenario
 from wire.body import NO_OBJECT, Observation
@@ -121,29 +120,24 @@ class SearchBinding:
 
     name = "search"
     exclusive: tuple[str, ...] = ()
+    mirrored: tuple[str, ...] = ("obj", "leader", "committed")  # what the hooks below read
 
     def __init__(self) -> None:
         self._runs: weakref.WeakKeyDictionary[WorldSim, _Run] = weakref.WeakKeyDictionary()
 
-    def engines(self, sc: Scenario, opts: RunOptions) -> dict[int, RoleEngine]:
-        """Every robot's search engine; no periodic state broadcasts (the task needs none)."""
+    def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]:
+        """Every robot's search engine, as data; no periodic state broadcasts (the task needs
+        none)."""
+        from rolecast.bindings import make_spec  # bindings imports this module
+
         params = engine_params(sc, opts)
-        automaton = tasks.build(search.NAME)
         team = list(params["cfg"].team)
-        engines = {}
-        for r in team:
-            mode, init = search.initial_mode(r, team, params)
-            engines[r] = RoleEngine(
-                automaton,
-                r,
-                team,
-                params,
-                initial=mode,
-                initial_vars=init,
-                seed=child_seed(opts.seed, "robot", r),
-                state_period_s=None,
-            )
-        return engines
+        init = search.initial_mode
+        return {r: make_spec(search.NAME, r, team, params, opts.seed, init, None) for r in team}
+
+    def engines(self, sc: Scenario, opts: RunOptions) -> dict[int, RoleEngine]:
+        """Every robot's search engine."""
+        return build_all(self.specs(sc, opts))
 
     def attach(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> None:
         """End the run when everything is delivered or the supervisor sees a deadlock."""

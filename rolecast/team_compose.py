@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agent.liveness import heartbeat_deadline_s
-from agent.process import RobotConfig, run_robot
+from agent.main import RobotLaunch, exec_robot
+from agent.process import HEARTBEAT_PERIOD_S, RobotConfig, run_robot
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.bindings import Binding, RunOptions, binding_for
@@ -78,22 +79,32 @@ def robot(
     record: Path | None = None,
     recording_id: str | None = None,
 ) -> int:
-    """Run one robot process to the end (recording its part in `record`); its exit code."""
+    """Run one robot process to the end (recording its part in `record`); its exit code.
+
+    Without a recording the process then becomes the lean robot process (``agent.main``,
+    same pid): it never returns, and the robot runs without the scenario loader in memory.
+    """
     sc = resolved(path, opts.seed)
-    engines = binding_for(sc).engines(sc, opts)
-    if robot_id not in engines:
-        raise TeamError(f"--id: robot {robot_id} is not in {path} (robots: {sorted(engines)})")
-    engine = engines[robot_id]
-    period_s = engine.state_period_s or 0.1
+    binding = binding_for(sc)
+    specs = binding.specs(sc, opts)
+    if robot_id not in specs:
+        raise TeamError(f"--id: robot {robot_id} is not in {path} (robots: {sorted(specs)})")
+    spec = specs[robot_id]
+    period_s = spec.state_period_s or HEARTBEAT_PERIOD_S
     cfg = RobotConfig(
         team=sc.team,
         robot=robot_id,
-        expect=tuple(p for p in (expect or engine.peers) if p != robot_id),
+        expect=tuple(p for p in (expect or spec.team) if p != robot_id),
         deadline_s=deadline_s or heartbeat_deadline_s(period_s, opts.loss_p),
         start_timeout_wall_s=start_timeout_s,
         probe=probe,
+        mirror=binding.mirrored,  # what the world's replica of this engine must see
     )
-    netem = Netem(NetemConfig(LinkFaults(loss_p=opts.loss_p)), child_seed(opts.seed, "net"))
+    net = NetemConfig(LinkFaults(loss_p=opts.loss_p))
+    launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())
+    if record is None:
+        exec_robot(launch)  # does not return
+    engine, netem = spec.build(), Netem(net, launch.netem_seed)
     rec_id = recording_id or default_recording_id(sc.team, opts.seed)
     with recorder_for(record, rec_id, sc) as recorder:
         hook = None if recorder is None else robot_hook(recorder, engine, netem)
@@ -107,7 +118,8 @@ def world(
     sim = WorldSim(load_scenario(path), child_seed(opts.seed, "world"))
     sc = sim.scenario
     binding = binding_for(sc)
-    replicas = binding.engines(sc, opts)  # never stepped: params for the hooks, the summary
+    # Never stepped: they mirror each robot's reported mode and binding.mirrored variables.
+    replicas = binding.engines(sc, opts)
     binding.attach(sim, replicas)
     ids = tuple(sorted(replicas))
     expected = wopts.robots or ids
@@ -122,7 +134,7 @@ def world(
         scene_period_s=wopts.scene_period_s,
         start_timeout_wall_s=wopts.start_timeout_s,
     )
-    collector = Collector()
+    collector = Collector(replicas)
     rec_id = wopts.recording_id or default_recording_id(sc.team, opts.seed)
     with recorder_for(wopts.record, rec_id, sc) as recorder:
         on_tick = _tick_hook(binding, replicas, recorder)
@@ -154,6 +166,6 @@ def write_summary(summary: dict[str, Any], path: Path) -> None:
     tmp.replace(path)
 
 
-def configure_logging(level: int) -> None:
-    """One line per log record on stderr, with the wall time."""
-    logging.basicConfig(level=level, format="%(asctime)s.%(msecs)03d %(message)s", datefmt="%X")
+def log_level() -> int:
+    """The level the root logger runs at (what the command line set)."""
+    return logging.getLogger().getEffectiveLevel()

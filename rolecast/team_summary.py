@@ -6,8 +6,22 @@ reports by (sim time, robot id, report number) gives the order bench mode record
 (each tick, robots in id order), so the trace, its safety checks and its hash are computed by
 the same code as in bench mode. The task's own figures come from its binding's ``summary``,
 given replica engines (built from the scenario, never stepped) that carry the counters each
-robot reported: in team mode a binding's summary may read an engine's params, ``sent_by_name``
-and ``counters``, not its variables.
+robot reported at the end.
+
+*The mirror.* The world's hooks (the binding's ``on_tick``, ``summary``) read the replicas'
+modes and the variables the binding names in ``mirrored``, as bench mode's read the real
+engines. Each robot reports those (``wire.team.REPORT_STATE``, the whole mirrored state in
+each report) after every step that changed them, before its command; the collector sets them
+on the robot's replica as they arrive (``RoleEngine.mirror``). It applies a report only if its
+number is higher than the last applied one, so a report that arrives late (resent, say) or
+twice never takes a replica back to an older state, and it ignores a malformed one (counted;
+the summary's ``team.mirror`` gives each replica's final mode and the reports applied and
+rejected). The world's tick hook runs when it publishes a tick's observations, so it sees the
+states of the robots' steps on the tick before, which it has waited for: the task trace (the
+search task's log, say) records a change one sensing tick later than bench mode does. Only
+the mode and the mirrored variables follow the robots; a replica's other variables stay at
+their initial values. The trace's initial modes are the replicas' modes from before any
+report.
 """
 
 from __future__ import annotations
@@ -28,21 +42,55 @@ from wire.team import (
     REPORT_PEER_BACK,
     REPORT_PEER_LOST,
     REPORT_SENT_BY_NAME,
+    REPORT_STATE,
     REPORT_TRANSITION,
+    decode_state,
 )
 from world.process import WorldConfig, WorldOutcome
 from world.sim import WorldSim
 
 
 class Collector:
-    """Every robot's reports, deduplicated by report number."""
+    """Every robot's reports, deduplicated by report number; the mirror of their task state.
 
-    def __init__(self) -> None:
+    With `replicas`, each robot's ``task_state`` reports are applied to its replica engine
+    as they arrive, newest report number only (see the module docstring).
+    """
+
+    def __init__(self, replicas: Mapping[int, RoleEngine] | None = None) -> None:
         self.reports: dict[int, dict[int, Event]] = {}
+        self.replicas: Mapping[int, RoleEngine] = replicas or {}
+        self.initial: dict[int, str] = {r: e.mode for r, e in self.replicas.items()}
+        self.state_seq: dict[int, int] = {}  # robot -> number of the state report applied
+        self.state_applied: dict[int, int] = {}  # robot -> state reports applied
+        self.state_rejected = 0
 
     def add(self, key: str, event: Event) -> None:
-        """Keep one report (the world's ``on_report`` hook)."""
+        """Keep one report (the world's ``on_report`` hook); mirror a newer task state."""
         self.reports.setdefault(event.sender, {})[event.seq] = event
+        if event.name == REPORT_STATE:
+            self._mirror(event)
+
+    def _mirror(self, event: Event) -> None:
+        replica = self.replicas.get(event.sender)
+        if replica is None or event.seq <= self.state_seq.get(event.sender, 0):
+            return
+        try:
+            mode, values = decode_state(event.data)
+            replica.mirror(mode, values)
+        except ValueError:  # a malformed report, or an unknown mode or variable
+            self.state_rejected += 1
+            return
+        self.state_seq[event.sender] = event.seq
+        self.state_applied[event.sender] = self.state_applied.get(event.sender, 0) + 1
+
+    def mirror_summary(self) -> dict[str, Any]:
+        """The mirror's figures: each replica's mode now, reports applied, reports rejected."""
+        return {
+            "modes": {str(r): e.mode for r, e in sorted(self.replicas.items())},
+            "applied": {str(r): n for r, n in sorted(self.state_applied.items())},
+            "rejected": self.state_rejected,
+        }
 
     def _all(self, name: str) -> list[Event]:
         found = [e for by_seq in self.reports.values() for e in by_seq.values() if e.name == name]
@@ -168,6 +216,7 @@ def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str
         "commands_late": {str(r): n for r, n in sorted(out.commands_late.items())},
         "robots_lost": {str(r): why for r, why in sorted(out.robots_lost.items())},
         "peer_changes": collector.peer_changes(),
+        "mirror": collector.mirror_summary(),
         "reports_missing": {str(r): collector.missing(r) for r in robots if collector.missing(r)},
         "report_gaps": {str(r): collector.gaps(r)[:10] for r in robots if collector.gaps(r)},
         "world_bus": out.bus,
@@ -212,7 +261,7 @@ def summarize(
     collector: Collector,
 ) -> dict[str, Any]:
     """The JSON summary of a team-mode run: bench mode's fields, then a "team" section."""
-    trace = collector.trace({r: e.mode for r, e in replicas.items()})
+    trace = collector.trace({r: collector.initial.get(r, e.mode) for r, e in replicas.items()})
     end_s = outcome.t_s
     _end_the_gone(trace, outcome.gone_at_s)
     overlaps = exclusive_overlaps(trace.initial, trace.transitions, binding.exclusive, end_s)

@@ -99,11 +99,25 @@ def encode(msg: WireMessage) -> bytes:
 
 
 def _field_values(obj: object) -> list[object]:
-    return [_to_wire(getattr(obj, f.name)) for f in dataclasses.fields(cast(Any, obj))]
+    return [_to_wire(getattr(obj, name)) for name in _field_names(type(obj))]
+
+
+_NAMES: dict[type, tuple[str, ...]] = {}
+_PLAIN = frozenset({int, float, str, bool, type(None), bytes})
+
+
+def _field_names(cls: type) -> tuple[str, ...]:
+    names = _NAMES.get(cls)
+    if names is None:
+        names = _NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    return names
 
 
 def _to_wire(value: object) -> object:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+    kind = type(value)
+    if kind in _PLAIN:
+        return value
+    if kind in _NAMES or (dataclasses.is_dataclass(value) and not isinstance(value, type)):
         return _field_values(value)
     if isinstance(value, tuple):
         return [_to_wire(item) for item in value]
@@ -124,9 +138,15 @@ def decode(data: bytes) -> WireMessage:
         raise DecodeError(f"{size} bytes exceeds the {SIZE_MAX_BYTES}-byte limit")
     try:
         obj = msgpack.unpackb(data, **_UNPACK_LIMITS)
-        _check_depth(obj)
+    except _DECODE_FAILURES as exc:
+        raise DecodeError(_reason(exc)) from exc
+    try:
         return _decode_message(obj)
     except DecodeError:
+        # The typed decoders descend only as deep as the schema (at most DEPTH_MAX), so a
+        # deeper message always fails there; measuring its depth only then keeps the hot
+        # path free of a walk over every value, and still names the real problem.
+        _check_depth(obj)
         raise
     except _DECODE_FAILURES as exc:
         raise DecodeError(_reason(exc)) from exc

@@ -24,14 +24,38 @@ protect it like everything else:
 
 World and robots address reports with ``sender`` = robot id; the world is sender 0 (robot ids
 start at 1). ``seq`` numbers a sender's reports from 1, so the collector can tell a gap.
+
+Mirrored task state
+-------------------
+A task binding may name engine variables the world must see (``mirrored``); the world's
+replica engines, never stepped, then follow the robots' live state. After a step in which the
+robot's mode or any of those variables changed (and after its first step), the robot sends a
+``task_state`` report, before its command, so a world that has a tick's commands has that
+tick's states too (barring loss). Each report carries the whole mirrored state, so the newest
+report (highest ``seq``) is the state: one that arrives late or twice is ignored.
+``encode_state`` / ``decode_state`` give its data (a flat ``Mapping[str, Scalar]``):
+
+``mode``
+    the robot's active leaf mode;
+``v:<name>``
+    a bool, int, float or str variable, as it is (a str cut to ``STR_LEN_MAX``);
+``n:<name>``
+    a variable whose value is None (the item's value, True, means nothing);
+``t<i>:<name>``
+    piece ``i`` (from 0) of a tuple variable: its items in decimal (ints as ``str(int)``,
+    floats as ``repr``, so ``"3"`` decodes to 3 and ``"3.0"`` to 3.0), joined by ``","``;
+    an item never straddles two pieces, each piece is at most ``STR_LEN_MAX`` characters,
+    and the empty tuple is the one piece ``""``. Joining the pieces in order with ``","``
+    gives the whole tuple back.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
-from wire.messages import Scalar
+from wire.messages import DATA_ITEMS_MAX, STR_LEN_MAX, Scalar
 
 WORLD_ID = 0
 WORLD = "world"
@@ -43,8 +67,86 @@ REPORT_PEER_BACK = "peer_back"  # data: peer, wall_s
 REPORT_FINAL = "final"  # data: counters, and "n_reports" (this report's seq)
 REPORT_SENT_BY_NAME = "sent_by_name"  # data: message name -> count
 REPORT_LATENCY = "latency"  # data: histogram bucket index (str) -> count
+REPORT_STATE = "task_state"  # data: encode_state(mode, mirrored variables)
 RESULT = "result"  # data: end_reason, t_s
 RESEND = "resend"  # from the world to one robot (dest): data "s<i>" -> report numbers to resend
+
+
+MirrorValue = bool | int | float | str | tuple[float, ...] | None  # an engine variable's value
+
+
+def encode_state(mode: str, values: Mapping[str, MirrorValue]) -> dict[str, Scalar]:
+    """A ``task_state`` report's data: the mode and the variables (see the module docstring).
+
+    ValueError if a tuple holds something other than numbers, or the data would have more
+    than ``DATA_ITEMS_MAX`` items.
+    """
+    data: dict[str, Scalar] = {"mode": mode}
+    for name, value in values.items():
+        if value is None:
+            data[f"n:{name}"] = True
+        elif isinstance(value, tuple):
+            for i, piece in enumerate(_pieces([_item(name, x) for x in value])):
+                data[f"t{i}:{name}"] = piece
+        elif isinstance(value, str):
+            data[f"v:{name}"] = value[:STR_LEN_MAX]
+        else:
+            data[f"v:{name}"] = value
+    if len(data) > DATA_ITEMS_MAX:
+        raise ValueError(f"task_state: {len(data)} items, more than {DATA_ITEMS_MAX}")
+    return data
+
+
+def decode_state(data: Mapping[str, Scalar]) -> tuple[str, dict[str, MirrorValue]]:
+    """(mode, variables) from a ``task_state`` report's data; ValueError if it is malformed."""
+    mode = data.get("mode")
+    if type(mode) is not str:
+        raise ValueError("task_state: no mode")
+    values: dict[str, MirrorValue] = {}
+    pieces: dict[str, dict[int, str]] = {}
+    for key, raw in data.items():
+        kind, _, name = key.partition(":")
+        if kind == "v":
+            values[name] = raw
+        elif kind == "n":
+            values[name] = None
+        elif kind[:1] == "t" and kind[1:].isdigit() and type(raw) is str:
+            pieces.setdefault(name, {})[int(kind[1:])] = raw
+        elif key != "mode":
+            raise ValueError(f"task_state: unknown item {key!r}")
+    for name, parts in pieces.items():
+        if sorted(parts) != list(range(len(parts))):
+            raise ValueError(f"task_state: pieces of {name!r} missing")
+        text = ",".join(parts[i] for i in range(len(parts)))
+        values[name] = tuple(_number(x) for x in text.split(",")) if text else ()
+    return mode, values
+
+
+def _item(name: str, x: object) -> str:
+    if type(x) is int or type(x) is bool:
+        return str(int(x))
+    if type(x) is float:
+        return repr(x)
+    raise ValueError(f"task_state: {name} holds {x!r}; a mirrored tuple holds numbers only")
+
+
+def _pieces(items: list[str]) -> list[str]:
+    pieces = [""]
+    for item in items:
+        if not pieces[-1]:
+            pieces[-1] = item
+        elif len(pieces[-1]) + 1 + len(item) <= STR_LEN_MAX:
+            pieces[-1] += "," + item
+        else:
+            pieces.append(item)
+    return pieces
+
+
+def _number(text: str) -> int | float:
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)  # ValueError if it is not a number either
 
 
 def ready_key(team: str, robot: int | str) -> str:
