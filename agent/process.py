@@ -101,7 +101,7 @@ class TeamBus(Protocol):
 
     def publish(self, key: str, msg: Any) -> None: ...
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription: ...
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription: ...
 
     def declare_alive(self, key: str) -> Subscription: ...
 
@@ -183,7 +183,9 @@ def _short(text: str) -> str:
 
 
 class _ProbedBus:
-    """A bus whose subscriptions time each probed State from its send to its arrival here."""
+    """A bus whose subscriptions time each probed State from its send to its arrival in this
+    process: the bus's ``arrival_wall_s`` (stamped by its receiving thread) if it has one, or
+    else the clock when the handler runs."""
 
     def __init__(self, inner: TeamBus, hist: Histogram, clock: Callable[[], float]) -> None:
         self._inner, self._hist, self._clock = inner, hist, clock
@@ -191,13 +193,16 @@ class _ProbedBus:
     def publish(self, key: str, msg: Any) -> None:
         self._inner.publish(key, msg)
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
+        inner = self._inner
+
         def timed(key: str, msg: Any) -> None:
             if type(msg) is State and PROBE_KEY in msg.data:
-                self._hist.add(self._clock() - float(msg.data[PROBE_KEY]))
+                arrived_s = getattr(inner, "arrival_wall_s", None) or self._clock()
+                self._hist.add(arrived_s - float(msg.data[PROBE_KEY]))
             handler(key, msg)
 
-        return self._inner.subscribe(key_expr, timed)
+        return inner.subscribe(key_expr, timed, wake=wake)
 
 
 class RobotProcess:
@@ -279,8 +284,9 @@ class RobotProcess:
     def _subscribe(self) -> None:
         team, me = self.cfg.team, self.cfg.robot
         self._subs += [
-            self.lossy.subscribe(state_key(team, "*"), self._on_peer),
-            self.lossy.subscribe(event_key(team, "*"), self._on_peer),
+            # Peer messages wait for the next observation's wake-up: only a step uses them.
+            self.lossy.subscribe(state_key(team, "*"), self._on_peer, wake=False),
+            self.lossy.subscribe(event_key(team, "*"), self._on_peer, wake=False),
             self.bus.subscribe(obs_key(team, me), self._on_obs),
             self.bus.subscribe(result_key(team), self._on_result),
             self.bus.watch_alive(alive_key(team, "*"), self._on_alive),

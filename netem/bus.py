@@ -59,14 +59,14 @@ class LossyBus:
         """Publish on the inner bus; faults apply at each receiver, not here."""
         self.inner.publish(key, msg)
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
         """Subscribe handler to key_expr; its messages pass through the netem model."""
         sub = _LossySubscription(self)
 
         def on_arrival(key: str, msg: Any) -> None:
             self._arrive(key, msg, handler, sub)
 
-        sub.inner = self.inner.subscribe(key_expr, on_arrival)
+        sub.inner = self.inner.subscribe(key_expr, on_arrival, wake=wake)
         return sub
 
     def advance(self, now_s: float) -> int:

@@ -196,7 +196,7 @@ def team_up(
         None, help="Write one rerun recording (.rrd) of the run, merged from every process."
     ),
     robot_nice: int = typer.Option(
-        5, min=0, max=19, help="Run robots this much below the world's CPU priority."
+        10, min=0, max=19, help="Run robots this much below the world's CPU priority."
     ),
 ) -> None:
     """Start world and robots as separate processes, print the summary, tear them down."""

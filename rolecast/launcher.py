@@ -12,7 +12,7 @@ team spread over hosts.
 terminal reaches only the launcher, which then stops the children in order. Children are told
 the launcher's pid (``ROLECAST_PARENT_PID``) and ask the kernel to send them SIGTERM should the
 launcher die without cleaning up (``die_with_parent``), so even a SIGKILLed launcher leaves no
-team running. Robots run ``robot_nice`` steps below the launcher's CPU priority (5 by default):
+team running. Robots run ``robot_nice`` steps below the launcher's CPU priority (10 by default):
 on a machine with fewer cores than processes the world, which paces physics in real time,
 then gets the CPU first when it wakes, instead of queueing behind the team it waits for.
 
@@ -54,8 +54,8 @@ PARENT_ENV = "ROLECAST_PARENT_PID"
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
 # The world paces physics in real time; when robots outnumber the cores it must get the CPU
-# first, or every robot waits on a late tick. Robots are the team's workload: nice 5.
-ROBOT_NICE = 5
+# first, or every robot waits on a late tick. Robots are the team's workload: nice 10.
+ROBOT_NICE = 10
 PR_SET_PDEATHSIG = 1
 Say = Callable[[str], None]
 

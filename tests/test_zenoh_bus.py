@@ -221,6 +221,41 @@ async def test_a_burst_wakes_the_loop_far_fewer_times_than_messages(
             await sender.wait()
 
 
+@pytest.mark.asyncio
+async def test_a_lazy_subscription_waits_for_a_waking_sample_in_arrival_order(net: Net) -> None:
+    a, b = await net.pair()
+    got: list[tuple[str, int, float]] = []
+    lazy_key, waking_key = state_key(TEAM, 1), event_key(TEAM, 1)
+
+    def on(kind: str) -> Callable[[str, Any], None]:
+        return lambda key, msg: got.append((kind, msg.seq, a.arrival_wall_s))
+
+    a.subscribe(lazy_key, on("lazy"), wake=False)
+    a.subscribe(waking_key, on("wake"))
+
+    def both() -> None:  # the waking one delivers the lazy one too
+        b.publish(lazy_key, state(0))
+        b.publish(waking_key, Event(1, 0, 0.0, BROADCAST, "go"))
+
+    await until(lambda: {"lazy", "wake"} <= {kind for kind, _, _ in got}, poke=both)
+    await asyncio.sleep(0.2)  # let the stragglers land
+    got.clear()
+    sent_s = time.time()
+    for seq in (1, 2, 3):
+        b.publish(lazy_key, state(seq))
+    await asyncio.sleep(0.3)
+    # Arrived (surely, after 0.3 s on loopback), but nothing woke the loop for them.
+    assert [seq for _, seq, _ in got if seq] == []  # (a warm-up straggler has seq 0)
+    b.publish(waking_key, Event(1, 9, 0.0, BROADCAST, "go"))
+    await until(lambda: any(seq == 9 for _, seq, _ in got))
+    got = [item for item in got if item[1]]
+    order = [(kind, seq) for kind, seq, _ in got]
+    assert order == [("lazy", 1), ("lazy", 2), ("lazy", 3), ("wake", 9)]
+    stamps = [t for _, _, t in got]
+    assert stamps == sorted(stamps) and sent_s <= stamps[0]
+    assert stamps[3] - stamps[2] >= 0.25  # each stamped on arrival, not on delivery
+
+
 # --- hostile input and overflow ---------------------------------------------------------
 
 

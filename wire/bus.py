@@ -83,7 +83,11 @@ class Bus(Protocol):
 
     def publish(self, key: str, msg: Any) -> None: ...
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription: ...
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
+        """Deliver messages on key_expr to handler. ``wake=False``: the receiver need not be
+        woken for them; they may wait until something else wakes it (a bus that always
+        delivers at once ignores it)."""
+        ...
 
 
 @dataclass
@@ -123,8 +127,8 @@ class MemoryBus:
         for sub in route:
             sub.handler(key, msg)
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
-        """Register handler for keys matching key_expr."""
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
+        """Register handler for keys matching key_expr (delivered at once: `wake` is moot)."""
         sub = _MemorySubscription(self, key_expr, handler)
         self._subs.append(sub)
         self._routes = {}

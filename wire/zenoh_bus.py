@@ -8,11 +8,14 @@ from ``wire.messages`` / ``wire.body`` and keys from ``wire.bus``.
 
 **Threads.** Zenoh delivers samples on its own threads. Those callbacks do almost nothing:
 check the payload size, copy the bytes, and append ``(subscription, key, bytes)`` to one
-bounded inbox under a lock. The asyncio loop is woken with ``call_soon_threadsafe`` only when
-the inbox goes from empty to non-empty, so a burst of N samples costs a handful of wake-ups,
-not N (a wake-up per message costs 6-100 µs of CPU on a small machine). The loop-side drain
-decodes each payload with ``wire.codec.decode`` and calls the handler on the loop thread, so
-handlers, like the role engine, never see a second thread. A drain pass handles at most
+bounded inbox under a lock, stamped with the wall clock (``arrival_wall_s`` while its handler
+runs: when the message reached this process). The asyncio loop is woken with
+``call_soon_threadsafe`` only when the inbox goes from empty to non-empty, so a burst of N
+samples costs a handful of wake-ups, not N (a wake-up per message costs 6-100 µs of CPU on a
+small machine); a subscription made with ``wake=False`` never wakes it, its samples wait for
+the next one that does. The loop-side drain decodes each payload with ``wire.codec.decode``
+and calls the handler on the loop thread, so handlers, like the role engine, never see a
+second thread. A drain pass handles at most
 ``DRAIN_MAX`` samples and then yields to the loop, so a flood cannot starve other tasks.
 
 **Overflow.** The inbox holds at most ``queue_max`` samples and ``queue_bytes_max`` bytes.
@@ -63,6 +66,7 @@ import os
 import re
 import socket
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
@@ -244,7 +248,7 @@ class BusStats:
 
 # --- the inbox between Zenoh threads and the loop ---------------------------------------
 
-_Item = tuple["_Subscription", str, Any]
+_Item = tuple["_Subscription", str, Any, float]  # ..., the wall clock at arrival
 
 
 class _Inbox:
@@ -262,16 +266,17 @@ class _Inbox:
         self.drain: Callable[[], None] = lambda: None
         self.received = self.oversize = self.overflow_dropped = self.wakeups = 0
 
-    def push_data(self, sub: _Subscription, key: str, payload: bytes) -> None:
-        """Queue one sample (Zenoh thread)."""
+    def push_data(self, sub: _Subscription, key: str, payload: bytes, wake: bool) -> None:
+        """Queue one sample (Zenoh thread); wake the loop for it only if `wake`."""
+        arrived_s = time.time()
         with self._lock:
             self.received += 1
-            self._data.append((sub, key, payload))
+            self._data.append((sub, key, payload, arrived_s))
             self._bytes += len(payload)
             while len(self._data) > self._queue_max or self._bytes > self._bytes_max:
                 self._bytes -= len(self._data.popleft()[2])
                 self.overflow_dropped += 1
-            wake = self._mark_scheduled()
+            wake = wake and self._mark_scheduled()
         if wake:
             self._wake()
 
@@ -284,7 +289,7 @@ class _Inbox:
     def push_alive(self, sub: _Subscription, key: str, alive: bool) -> None:
         """Queue one liveliness change (Zenoh thread)."""
         with self._lock:
-            self._alive.append((sub, key, alive))
+            self._alive.append((sub, key, alive, time.time()))
             wake = self._mark_scheduled()
         if wake:
             self._wake()
@@ -458,6 +463,8 @@ class ZenohBus:
         self._closed = False
         self._decoded = self._decode_errors = self._handler_errors = self._alive_changes = 0
         self._published = self._publish_errors = 0
+        # When the sample being delivered reached this process (wall clock, set by the drain).
+        self.arrival_wall_s = 0.0
 
     @classmethod
     async def open(
@@ -538,8 +545,13 @@ class ZenohBus:
 
     # subscribing
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
-        """Call handler(key, msg) on the loop thread for each valid message on key_expr."""
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
+        """Call handler(key, msg) on the loop thread for each valid message on key_expr.
+
+        With ``wake=False`` a sample does not wake the loop: it waits in the inbox, in
+        arrival order, until a sample that does wake it (for messages that are only consumed
+        at the next step anyway, such as a robot's peer traffic before its next observation).
+        """
         sub = _Subscription(self._decoding(handler))
         inbox = self._inbox
 
@@ -548,7 +560,7 @@ class ZenohBus:
             if len(payload) > SIZE_MAX_BYTES:
                 inbox.reject_oversize()
                 return
-            inbox.push_data(sub, str(sample.key_expr), payload.to_bytes())
+            inbox.push_data(sub, str(sample.key_expr), payload.to_bytes(), wake)
 
         sub.entity = self._declare(lambda: self._session.declare_subscriber(key_expr, on_sample))
         return sub
@@ -613,9 +625,10 @@ class ZenohBus:
 
     def _drain(self) -> None:
         batch, more = self._inbox.take(DRAIN_MAX)
-        for sub, key, value in batch:
+        for sub, key, value, arrived_s in batch:
             if self._closed or sub.closed:
                 continue
+            self.arrival_wall_s = arrived_s
             try:
                 sub.deliver(key, value)
             except Exception:  # one faulty handler must not lose the rest of the batch
