@@ -19,6 +19,8 @@ from scenarios import ScenarioError, load_scenario
 
 app = typer.Typer(help="Seeded sweeps over loss rate or τ, with plots.", no_args_is_help=True)
 EXIT_BAD_INPUT = 2
+DETECTORS = ("supervisor", "timeout")  # the run JSON's deadlock_by
+UNKNOWN = "unknown"  # a deadlocked row from a CSV written before it had deadlock_by
 
 
 def _executor(jobs: int, scheduler: str | None) -> Executor:
@@ -172,6 +174,18 @@ def deadlocks_per_100(rows: list[dict[str, str]]) -> dict[float, tuple[float, fl
     return out
 
 
+def deadlocks_by_detector(rows: list[dict[str, str]]) -> dict[float, dict[str, int]]:
+    """τ -> deadlocked runs by the detector that ended them ("supervisor", "timeout"; UNKNOWN
+    for rows from before the CSV had a deadlock_by column)."""
+    out: dict[float, dict[str, int]] = {}
+    for row in rows:
+        counts = out.setdefault(float(row["tau"]), dict.fromkeys(DETECTORS, 0))
+        if row.get("deadlocked") == "True":
+            by = row.get("deadlock_by") or UNKNOWN
+            counts[by] = counts.get(by, 0) + 1
+    return out
+
+
 def _tau_table(
     times: dict[float, list[float]],
     locks: dict[float, tuple[float, float, float]],
@@ -180,6 +194,12 @@ def _tau_table(
     table = Table(title="search: completion time and deadlocks by τ")
     for col in ("τ", "runs", "completed", "completion, s (95% CI)", "deadlocks /100 (95% CI)"):
         table.add_column(col)
+    by = deadlocks_by_detector(rows)
+    detectors = [*DETECTORS]
+    if any(UNKNOWN in counts for counts in by.values()):
+        detectors.append(UNKNOWN)
+    for name in detectors:
+        table.add_column(f"by {name}")
     runs: dict[float, int] = defaultdict(int)
     for row in rows:
         runs[float(row["tau"])] += 1
@@ -193,5 +213,6 @@ def _tau_table(
             str(len(times.get(x, []))),
             time_cell,
             f"{p:.0f} [{low:.0f}, {high:.0f}]",
+            *(str(by.get(x, {}).get(name, 0)) for name in detectors),
         )
     Console().print(table)

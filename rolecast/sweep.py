@@ -2,6 +2,8 @@
 
 A sweep is resumable: rows already in the CSV (same key) are not run again, and every row is
 appended and flushed as soon as its run ends, so an interrupted sweep loses only runs in flight.
+A CSV written before a column was added (``deadlock_by``, say) is rewritten once with the full
+header, its rows keeping their values and the new column empty, then appended to as usual.
 The executor is pluggable: a local process pool by default; any object with ``map_unordered``
 will do (e.g. one backed by a Dask cluster, see ``DaskExecutor``).
 """
@@ -49,6 +51,7 @@ class Job:
 ROW_FIELDS = (
     "completed",
     "deadlocked",
+    "deadlock_by",  # "supervisor" | "timeout" | empty (search runs; empty when not deadlocked)
     "sim_time_s",
     "leader_changes",
     "two_leaders",
@@ -73,7 +76,8 @@ def run_job(job: Job) -> dict[str, Any]:
     summary = run_file(Path(job.scenario), opts).summary
     row: dict[str, Any] = dict(job.key)
     for name in ROW_FIELDS:
-        row[name] = summary.get(name, "")
+        value = summary.get(name, "")
+        row[name] = "" if value is None else value
     return row
 
 
@@ -147,6 +151,30 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def upgrade_header(path: Path, fields: Sequence[str]) -> list[str]:
+    """The columns to append rows to `path` with: `fields` for a new file; else the file's
+    header, after rewriting the file (atomically) with `fields` first if it lacks any of them
+    (the rows keep their values; the missing columns are left empty)."""
+    if not path.exists() or path.stat().st_size == 0:
+        return list(fields)
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        header = list(reader.fieldnames or [])
+        if all(name in header for name in fields):
+            return header
+        rows = list(reader)
+    columns = [*fields, *(name for name in header if name not in fields)]
+    tmp = path.with_name(path.name + ".upgrade")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns, restval="", extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return columns
+
+
 def run_sweep(
     jobs: Sequence[Job],
     out_csv: Path,
@@ -159,7 +187,7 @@ def run_sweep(
     key_names = [k for k, _ in jobs[0].key] if jobs else []
     done = {tuple(row.get(k, "") for k in key_names) for row in existing}
     todo = [job for job in jobs if job.key_str() not in done]
-    fields = [*key_names, *ROW_FIELDS]
+    fields = upgrade_header(out_csv, [*key_names, *ROW_FIELDS])
     new_file = not out_csv.exists() or out_csv.stat().st_size == 0
     with out_csv.open("a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")

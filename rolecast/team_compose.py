@@ -139,7 +139,9 @@ def world(
     with recorder_for(wopts.record, rec_id, sc) as recorder:
         on_tick = _tick_hook(binding, replicas, recorder)
         outcome = asyncio.run(
-            run_world(settings, cfg, sim, on_tick=on_tick, on_report=collector.add)
+            run_world(
+                settings, cfg, sim, on_tick=on_tick, on_report=collector.add, on_gone=collector.gone
+            )
         )
     if not outcome.ticks:
         raise RuntimeError(outcome.end_reason or "the run did not start")

@@ -26,6 +26,7 @@ report.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -61,6 +62,7 @@ class Collector:
         self.reports: dict[int, dict[int, Event]] = {}
         self.replicas: Mapping[int, RoleEngine] = replicas or {}
         self.initial: dict[int, str] = {r: e.mode for r, e in self.replicas.items()}
+        self._fresh = {r: (e.mode, dict(e.vars)) for r, e in self.replicas.items()}
         self.state_seq: dict[int, int] = {}  # robot -> number of the state report applied
         self.state_applied: dict[int, int] = {}  # robot -> state reports applied
         self.state_rejected = 0
@@ -83,6 +85,18 @@ class Collector:
             return
         self.state_seq[event.sender] = event.seq
         self.state_applied[event.sender] = self.state_applied.get(event.sender, 0) + 1
+
+    def gone(self, robot: int) -> None:
+        """A robot's process has gone (the world's ``on_gone`` hook): its replica holds
+        nothing from now on (its initial mode and variables, so the task's trace shows its
+        commitments released at its death), and reports that still come from it are not
+        applied."""
+        replica = self.replicas.get(robot)
+        if replica is None:
+            return
+        mode, values = self._fresh[robot]
+        replica.mirror(mode, values)
+        self.state_seq[robot] = sys.maxsize
 
     def mirror_summary(self) -> dict[str, Any]:
         """The mirror's figures: each replica's mode now, reports applied, reports rejected."""

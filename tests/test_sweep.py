@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
 
 from rolecast.cli import app
+from rolecast.cli_sweep import deadlocks_by_detector
 from rolecast.plots import mean_ci95
-from rolecast.sweep import parse_range
+from rolecast.sweep import ROW_FIELDS, Job, parse_range, pending, run_job, run_sweep
 
 COMM = Path(__file__).resolve().parents[1] / "scenarios" / "manipulation" / "comm-failure.toml"
 
@@ -77,3 +80,82 @@ def test_timeline_plot_is_written(tmp_path: Path) -> None:
     out = CliRunner().invoke(app, ["plot", "timeline", str(COMM), "--out", str(png)])
     assert out.exit_code == 0, out.output
     assert png.stat().st_size > 10_000
+
+
+# -- deadlock_by: the detector that ended a deadlocked run -------------------------------------
+
+SMALL = Path(__file__).resolve().parents[1] / "scenarios" / "search" / "small.toml"
+OLD_FIELDS = [f for f in ("tau", "seed", *ROW_FIELDS) if f != "deadlock_by"]
+
+
+class _Canned:
+    """An executor that runs nothing: each job's row is made up from its key."""
+
+    def __init__(self) -> None:
+        self.ran: list[Job] = []
+
+    def map_unordered(
+        self, fn: Callable[[Job], dict[str, Any]], items: Sequence[Job]
+    ) -> Iterator[dict[str, Any]]:
+        for job in items:
+            self.ran.append(job)
+            yield {**dict(job.key), "deadlocked": True, "deadlock_by": "timeout"}
+
+
+def _write(path: Path, fields: Sequence[str], rows: Sequence[dict[str, str]]) -> None:
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(fields), restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_a_csv_from_before_deadlock_by_resumes_and_gains_the_column(tmp_path: Path) -> None:
+    out = tmp_path / "runs.csv"
+    old = {"tau": "0", "seed": "1", "completed": "False", "deadlocked": "True"}
+    _write(out, OLD_FIELDS, [{**old, "sim_time_s": "900.0", "trace_hash": "abc"}])
+    jobs = [Job((("tau", "0"), ("seed", str(s))), str(SMALL), s, tau=0.0) for s in (1, 2)]
+    canned = _Canned()
+    rows = run_sweep(jobs, out, canned)
+    assert [j.seed for j in canned.ran] == [2]  # seed 1 was in the old file: not run again
+    assert "deadlock_by" in out.read_text().splitlines()[0].split(",")
+    assert len(rows) == 2 and all(None not in row for row in rows)  # every row fits the header
+    first, second = sorted(rows, key=lambda r: r["seed"])
+    assert first["deadlock_by"] == "" and first["trace_hash"] == "abc"
+    assert first["sim_time_s"] == "900.0" and first["deadlocked"] == "True"
+    assert second["deadlock_by"] == "timeout"
+    assert pending(jobs, out) == 0
+
+
+def test_a_run_row_carries_the_detector_or_nothing() -> None:
+    ok = run_job(Job((("tau", "0"), ("seed", "1")), str(SMALL), 1, tau=0.0))
+    assert ok["completed"] is True and ok["deadlock_by"] == ""
+    assert list(ok)[:5] == ["tau", "seed", "completed", "deadlocked", "deadlock_by"]
+
+
+def test_the_tau_table_splits_deadlocks_by_detector(tmp_path: Path) -> None:
+    base = {"completed": "False", "deadlocked": "True", "sim_time_s": "50.0"}
+    done = {"completed": "True", "deadlocked": "False", "deadlock_by": "", "sim_time_s": "80.0"}
+    rows = [
+        {"tau": "0", "seed": "1", **base, "deadlock_by": "supervisor"},
+        {"tau": "0", "seed": "2", **done},
+        {"tau": "0.8", "seed": "1", **base, "deadlock_by": "timeout"},
+        {"tau": "0.8", "seed": "2", **base, "deadlock_by": "supervisor"},
+    ]
+    assert deadlocks_by_detector(rows) == {
+        0.0: {"supervisor": 1, "timeout": 0},
+        0.8: {"supervisor": 1, "timeout": 1},
+    }
+    _write(tmp_path / "runs.csv", ["tau", "seed", *ROW_FIELDS], rows)  # every run is done
+    args = ["sweep", "tau", str(SMALL), "--taus", "0,0.8", "--runs", "2", "--jobs", "1"]
+    out = CliRunner().invoke(app, [*args, "--out", str(tmp_path)], env={"COLUMNS": "200"})
+    assert out.exit_code == 0, out.output
+    assert "by supervisor" in out.stdout and "by timeout" in out.stdout
+    assert "by unknown" not in out.stdout
+    cells = {line.split("│")[1].strip(): line for line in out.stdout.splitlines() if "│" in line}
+    assert [c.strip() for c in cells["0.8"].split("│")[-3:-1]] == ["1", "1"]
+    assert [c.strip() for c in cells["0"].split("│")[-3:-1]] == ["1", "0"]
+
+
+def test_deadlocks_without_a_detector_are_counted_as_unknown() -> None:
+    rows = [{"tau": "0.2", "seed": "1", "deadlocked": "True"}]  # a row from an old CSV
+    assert deadlocks_by_detector(rows) == {0.2: {"supervisor": 0, "timeout": 0, "unknown": 1}}

@@ -351,6 +351,14 @@ class Physics:
         anchor = self.objects[grip.obj].body.local_to_world(grip.anchor_local)
         return (latch.x, latch.y), (anchor.x, anchor.y)
 
+    def retire_robot(self, index: int) -> None:
+        """Take a robot's body out of the collisions (it died): it lets go of what it holds and
+        stays where it is, blocking nothing."""
+        if index in self.grips:
+            self.release(index)
+        for shape in self.robots[index].body.shapes:
+            shape.filter = pymunk.ShapeFilter(categories=0, mask=0)
+
     def retire_object(self, obj_index: int) -> list[int]:
         """Take an object out of play (no collisions, no grasps); robots whose grip it broke."""
         obj = self.objects[obj_index]

@@ -21,7 +21,8 @@ until it is declared silent. A command that arrives later is applied at the next
 *Robots that fail.* A robot whose token goes away, or that has not answered for ``silence_s``
 of sim time, is logged and its body stopped (zero velocity, grasp unchanged), as a real robot's
 motor controller would on losing its computer; it stops being waited for. A silent robot that
-answers again is logged and waited for again.
+answers again is logged and waited for again. A robot whose token went away (its process is
+gone) also leaves the collisions (``WorldSim.retire_robot``: it lets go and blocks nothing).
 
 *End.* When a monitor ends the run (the task's end conditions, the world's time limit), the
 limit ``limit_s`` passes, every robot's token has gone, or ``stop()`` is called, the world
@@ -29,7 +30,8 @@ publishes a ``result`` event and re-sends it until every robot still up has sent
 report, asking each robot again for any report that did not arrive, until nothing is missing
 or ``result_timeout_wall_s`` passes. The observations of the tick that ended the run
 are not published, as bench mode does not step on them. The caller builds the summary from the
-reports (``on_report``) and the returned ``WorldOutcome``.
+reports (``on_report``), robots whose process has gone (``on_gone``) and the returned
+``WorldOutcome``.
 
 *Scene.* Every ``scene_period_s`` of sim time the world publishes what an overhead camera sees
 on ``rc/<team>/world/scene``: an ``Observation`` for robot 0 listing every robot and every
@@ -80,6 +82,7 @@ log = logging.getLogger(__name__)
 
 TickHook = Callable[[WorldSim, Mapping[int, Observation]], None]
 ReportHook = Callable[[str, Event], None]
+GoneHook = Callable[[int], None]  # a robot whose process has gone
 AliveHandler = Callable[[str, bool], None]
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
 STOPPED = "stopped"
@@ -164,9 +167,10 @@ class WorldProcess:
         *,
         on_tick: TickHook | None = None,
         on_report: ReportHook | None = None,
+        on_gone: GoneHook | None = None,
     ) -> None:
         self.cfg, self.world, self.bus = cfg, world, bus
-        self._on_tick, self._on_report = on_tick, on_report
+        self._on_tick, self._on_report, self._on_gone = on_tick, on_report, on_gone
         self.outcome = WorldOutcome()
         self._bodies = {r: _Body() for r in cfg.robots}
         self._ready: set[int] = set()
@@ -385,6 +389,9 @@ class WorldProcess:
             self.outcome.gone_at_s[robot] = self.world.t_s
             log.warning("world: robot %d has gone (its token went away)", robot)
             self._stop_body(robot)
+            self.world.retire_robot(robot)  # a body left in front of an object would pin it
+            if self._on_gone is not None:
+                self._on_gone(robot)
             if self._all_answered():
                 self._answered.set()
 
@@ -497,6 +504,7 @@ async def run_world(
     *,
     on_tick: TickHook | None = None,
     on_report: ReportHook | None = None,
+    on_gone: GoneHook | None = None,
     open_timeout_s: float = 15.0,
 ) -> WorldOutcome:
     """Open the bus, run the world until the run ends or a signal stops it."""
@@ -506,7 +514,7 @@ async def run_world(
     # come back, so a signal while the bus closes still flushes.
     before = {sig: signal.getsignal(sig) for sig in SIGNALS}
     try:
-        proc = WorldProcess(cfg, world, bus, on_tick=on_tick, on_report=on_report)
+        proc = WorldProcess(cfg, world, bus, on_tick=on_tick, on_report=on_report, on_gone=on_gone)
         for sig in SIGNALS:
             loop.add_signal_handler(sig, proc.stop)
         outcome = await proc.run()

@@ -334,6 +334,16 @@ class WorldSim:
         """Robot id to the id of the object it holds, for every grasp in force."""
         return {self.robot_ids[i]: self.object_ids[g.obj] for i, g in self._physics.grips.items()}
 
+    def retire_robot(self, robot_id: int) -> None:
+        """Take a dead robot's body out of play: it lets go of what it holds and no longer
+        collides (a body left in front of an object would pin it for good); it stays where it
+        stopped, still on the others' sensors."""
+        i = self._robot_index[robot_id]
+        held = self._physics.grips.get(i)
+        self._physics.retire_robot(i)
+        if held is not None:
+            self._event(i, EVENT_RELEASED, held.obj)
+
     def retire_object(self, obj_id: int) -> None:
         """Take an object out of play (e.g. once delivered): it no longer collides, is sensed
         or can be grasped; robots holding it are released."""

@@ -42,6 +42,47 @@ within ``place_timeout_s`` resigns and leaves that object be for ``ignore_s``.
 *Delivery.* Once the object's centre is in the goal the world retires it (the binding does),
 the grasps are released, the object vanishes from sight and the carriers go back to Explore.
 
+*Lost peers* (team mode, and bench runs that kill robots, ``rolecast.world_run``; a plain
+bench run never loses one, and none of what follows changes it). Team mode's failure detector
+(`agent.process`) tells a robot that a peer died or hung with an injected ``peer_lost`` event
+whose sender is that peer; every survivor is told within a bounded time. A lost peer stays
+lost for the run (crash-stop: a process that comes back is not readmitted) and is never
+recruited or counted again: everything it sent that is still unread is dropped unread (the
+``from_lost`` self-transitions, tried before any other), and ``note_lost`` takes it out of
+the books every role keeps (its bids; its claims in this robot's arbiter table, which frees
+its objects for new claims at once; its deferred claims). Then the roles react:
+
+* a robot committed (Approach, Attach) to a lost leader, or carrying with one, is released
+  to Explore (``leader_lost``, ``leader_lost_carry``; its arm lets go) remembering the object,
+  so it goes back to it and claims it afresh. The object's arbiter has dropped the dead
+  leader's claim, so the first claim to reach it takes the lead (most often one of the robots
+  that were on the object, being there) and the others join it: the lead passes through the
+  arbiter, never by a side agreement, so there is still one leader per object, and the new
+  leader offers the object as any leader does. A robot in Claim that was joining the lost
+  leader claims the object instead;
+* a leader that counts a lost robot frees its slot and offers it again at once
+  (``member_lost``); a carrying leader that loses a carrier goes back to AttachLead with the
+  next go/hold term and tells the others ``hold`` (``carrier_lost``: the object cannot move
+  with fewer than k pullers), so they wait in Attach until the leader has recruited again;
+* *arbiter failover*: the arbiter of object j is the first of ``team[j % n]``,
+  ``team[j % n + 1]``, … (cyclically, in team order) that the robot does not know lost, so
+  the survivors agree on it as soon as each has been told of the same losses, and objects
+  whose arbiter lives keep it. The lost arbiter's table is gone with it, so the new one
+  rebuilds it: every leader whose object's arbiter was the lost peer re-registers its claim
+  with the new arbiter (``reclaim``, reliable, with its lead term so that its later
+  ``unclaim`` matches; a leader that is the new arbiter records itself), and a pending claim
+  the lost arbiter was to answer is sent again to the new one. For ``handover_s`` after
+  learning of the loss, the new arbiter records re-registrations but grants no new claim on
+  an object it took over: it defers the claim (``defer_claim``) and answers the deferred
+  claims, first come first served against its rebuilt table, once the grace is over
+  (``answer_deferred``). A claim from a robot that knows of a loss this arbiter has not yet
+  heard of is deferred the same way (this robot is not yet the arbiter, in its own view), and
+  a ``taken`` naming a lost leader (an arbiter that has not yet heard of the loss) is
+  answered by claiming again. So two leaders are never granted one object as long as
+  ``handover_s`` outlasts the spread of the survivors' detection times (about the heartbeat
+  deadline) plus a few retransmissions; a claim a robot would have to send itself waits in
+  Claim until the grace is over (``lead_here``, ``join_here``).
+
 Reallocations (dashed in the paper's Fig. 12): Explore→Approach, Attach→Approach,
 AttachLead→Approach (only with nobody committed; it remembers its object), Approach→AttachLead,
 and Approach(j1)→Approach(j2): ``approach_other``, an edge from Approach to its parent
@@ -104,10 +145,11 @@ def _every_role() -> list[Edge]:
     return [
         Edge(s, s, S, 20, None, "offer", c.hear_offer, c.send_volunteer, ("volunteer",),
              "hear_offer"),
-        Edge(s, s, S, 21, None, "claim", c.arbitrate, c.answer_claim, ("granted", "taken"),
-             "arbitrate"),
+        Edge(s, s, S, 21, c.may_arbitrate, "claim", c.arbitrate, c.answer_claim,
+             ("granted", "taken"), "arbitrate"),
         Edge(s, s, S, 22, None, "unclaim", c.release, name="release_claim"),
-        Edge(s, s, S, 23, None, "taken", c.taken, c.send_join, ("volunteer",), "claim_taken"),
+        Edge(s, s, S, 23, None, "taken", c.taken, c.send_taken, ("volunteer", "claim"),
+             "claim_taken"),
         Edge(s, s, S, 24, _not(t.volunteer_ok), "volunteer", send=c.decline,
              emits=("decline",), name="stale_volunteer"),
         Edge(s, s, S, 25, _not(t.recruit_ok), "recruit", send=c.resign_stale,
@@ -119,6 +161,27 @@ def _every_role() -> list[Edge]:
         Edge(s, s, S, 29, _not(t.attached_ok), "attached", name="stale_attached"),
         Edge(s, s, S, 30, _not(t.go_ok), "go", name="stale_go"),
         Edge(s, s, S, 31, _not(t.hold_ok), "hold", name="stale_hold"),
+        *_lost_peers(),
+    ]  # fmt: skip
+
+
+# Every message the task receives: one from a lost peer is dropped unread.
+MESSAGES = ("offer", "claim", "unclaim", "taken", "volunteer", "recruit", "granted", "decline",
+            "resign", "attached", "go", "hold", "reclaim")  # fmt: skip
+
+
+def _lost_peers() -> list[Edge]:
+    """Every role: forget a lost peer, drop its messages, arbitrate for it (see above)."""
+    s = SEARCH
+    return [
+        Edge(s, s, S, 32, _not(c.may_arbitrate), "claim", c.defer_claim, name="defer_claim"),
+        Edge(s, s, S, 33, None, "reclaim", c.register, name="register"),
+        Edge(s, s, S, 34, c.deferred_due, reset=c.answer_deferred, send=c.send_deferred,
+             emits=("granted", "taken"), name="answer_deferred"),
+        Edge(s, s, S, 35, None, c.PEER_LOST, c.note_lost, c.send_lost, ("reclaim", "claim"),
+             "peer_lost"),
+        *(Edge(s, s, S, 40 + i, c.from_lost, m, name=f"from_lost_{m}")
+          for i, m in enumerate(MESSAGES)),
     ]  # fmt: skip
 
 
@@ -130,6 +193,9 @@ def _explore_claim() -> list[Edge]:
              emits=("claim", "volunteer"), name="found"),
         Edge(EXPLORE, EXPLORE, S, 2, c.forget_due, reset=c.forget, name="forget"),
         Edge(EXPLORE, EXPLORE, S, 1, c.turn_due, reset=c.turn, name="turn"),
+        Edge(CLAIM, LEAD, A, 7, t.claim_here_free, reset=t.lead_here, name="lead_here"),
+        Edge(CLAIM, CLAIM, S, 6, t.claim_here_taken, reset=t.join_here, send=c.send_join,
+             emits=("volunteer",), name="join_here"),
         Edge(CLAIM, LEAD, A, 5, c.granted_ok, "granted", t.lead_granted, name="granted"),
         Edge(CLAIM, APPROACH, A, 4, t.recruit_ok, "recruit", t.take_recruit, name="joined"),
         Edge(CLAIM, EXPLORE, A, 3, c.decline_ok, "decline", c.give_up, name="refused"),
@@ -139,6 +205,7 @@ def _explore_claim() -> list[Edge]:
 
 def _lead() -> list[Edge]:
     return [
+        Edge(LEAD, LEAD, S, 7, t.member_lost, reset=t.drop_lost, name="member_lost"),
         Edge(LEAD, TRANSPORT, A, 6, t.team_ready, reset=t.start_transport,
              send=t.send_team("go"), emits=("go",), name="carry"),
         Edge(LEAD, APPROACH, R, 5, t.recruit_ok, "recruit", t.leave_lead, t.send_unclaim,
@@ -157,6 +224,7 @@ def _lead() -> list[Edge]:
 def _committed() -> list[Edge]:
     resign = ("resign",)
     return [
+        Edge(COMMITTED, EXPLORE, A, 1, t.leader_lost, reset=t.release_lost, name="leader_lost"),
         Edge(APPROACH, COMMITTED, R, 10, t.recruit_ok, "recruit", t.take_recruit,
              t.resign_prev, resign, "approach_other"),
         Edge(APPROACH, LEAD, R, 6, c.granted_ok, "granted", t.lead_granted, t.resign_prev,
@@ -185,6 +253,10 @@ def _transport() -> list[Edge]:
         Edge(TRANSPORT, TRANSPORT, S, 3, t.watch_due, reset=t.watch, name="watch"),
         Edge(TRANSPORT, EXPLORE, A, 2, t.cannot_latch, reset=t.quit_object, send=t.resign_prev,
              emits=("resign",), name="cannot_latch"),
+        Edge(TRANSPORT, LEAD, A, 1, t.carrier_lost, reset=t.halt, send=t.send_team("hold"),
+             emits=("hold",), name="carrier_lost"),
+        Edge(TRANSPORT, EXPLORE, A, 0, t.leader_lost, reset=t.release_lost,
+             name="leader_lost_carry"),
     ]  # fmt: skip
 
 
@@ -197,7 +269,8 @@ def _variables() -> list[Variable]:
     counts = ["ok", "missing", "claim_k", "claim_term", "lead_term", "prev_term", "go_term"]
     counts += ["detour", "detours", "pauses"]
     tables = ["committed", "attached", "bids", "hired", "rejected", "claims", "ignore"]
-    times = ["offer_t", "bid_due", "vol_t", "claim_t"]
+    tables += ["lost", "deferred", "answers"]
+    times = ["offer_t", "bid_due", "vol_t", "claim_t", "grace_until"]
     return [
         Variable("role", EXPLORE),
         Variable("reported", False),

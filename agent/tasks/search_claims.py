@@ -1,8 +1,10 @@
-"""Search task, part 1: message helpers, claims on objects, discovery, hearing offers.
+"""Search task, part 1: message helpers, claims on objects, discovery, hearing offers, and
+what every role does when a peer is lost (arbiter failover included).
 
 Guards, resets and sends of `agent.tasks.search` (which explains the protocol), all plain
 functions of a View. Tables that a variable holds (a robot's claims as arbiter, its ignore
-list) are flat tuples of floats, the only sequence a variable may hold.
+list, the peers it knows are lost) are flat tuples of floats, the only sequence a variable may
+hold.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from wire.body import NO_OBJECT, ObjectSeen
 from wire.messages import Scalar
 
 NONE = float("-inf")  # "never", for times
+PEER_LOST = "peer_lost"  # injected by team mode's failure detector (`agent.process`)
 Assign = dict[str, Value]
 
 
@@ -67,9 +70,38 @@ def object_data(view: View, missing: int) -> dict[str, Scalar]:
 
 
 def arbiter(view: View, obj: int) -> int:
-    """The team member that arbitrates claims on `obj`."""
+    """The team member that arbitrates claims on `obj`: ``team[obj % n]``, or, once that one
+    is lost, the next member in team order (cyclically) that this robot does not know lost."""
     team = cfg(view).team
-    return team[obj % len(team)]
+    lost = vt(view, "lost")
+    if not lost:
+        return team[obj % len(team)]
+    return arbiter_among(team, lost, obj)
+
+
+def arbiter_among(team: tuple[int, ...], lost: tuple[float, ...], obj: int) -> int:
+    """The arbiter of `obj` once the robots in `lost` are gone (see `arbiter`)."""
+    n = len(team)
+    for step in range(n):
+        r = team[(obj + step) % n]
+        if float(r) not in lost:
+            return r
+    return team[obj % n]  # not reached: a robot never counts itself lost
+
+
+def in_grace(view: View, obj: int) -> bool:
+    """This robot took over arbitration less than handover_s ago and `obj` is not one of its
+    own (``team[obj % n]``): it records re-registrations of `obj` but grants no new claim."""
+    if view.now_s >= vf(view, "grace_until"):
+        return False
+    team = cfg(view).team
+    return team[obj % len(team)] != view.robot
+
+
+def is_lost(view: View, robot: int) -> bool:
+    """This robot has been told that `robot` is lost (it stays lost for the run)."""
+    lost = vt(view, "lost")
+    return bool(lost) and float(robot) in lost
 
 
 def table_leader(view: View, obj: int) -> int:
@@ -142,10 +174,12 @@ def candidate(view: View) -> ObjectSeen | None:
 
 
 def local_free(view: View, o: ObjectSeen) -> bool:
-    """This robot arbitrates `o` and its table gives it no leader (but maybe this robot)."""
-    return arbiter(view, o.id) == view.robot and table_leader(view, o.id) in (
-        NO_OBJECT,
-        view.robot,
+    """This robot arbitrates `o`, its table gives it no leader (but maybe this robot) and no
+    handover grace keeps it from granting `o`."""
+    return (
+        arbiter(view, o.id) == view.robot
+        and table_leader(view, o.id) in (NO_OBJECT, view.robot)
+        and not in_grace(view, o.id)
     )
 
 
@@ -175,7 +209,11 @@ def claim_of(view: View, o: ObjectSeen) -> Assign:
 
 
 def start_claim(view: View) -> Assign:
-    """Explore → Claim: claim the object found; if this robot's table names a leader, join."""
+    """Explore → Claim: claim the object found; if this robot's table names a leader, join.
+
+    A robot that arbitrates the object but may not grant it yet (a handover grace) keeps the
+    claim to itself: `claim_here` settles it once the grace is over.
+    """
     o = candidate(view)
     assert o is not None
     assign: Assign = {
@@ -188,9 +226,9 @@ def start_claim(view: View) -> Assign:
         "vol_obj": NO_OBJECT,
         "vol_leader": NO_OBJECT,
     }
-    if arbiter(view, o.id) == view.robot:  # it has a leader already: join it at once
-        assign.update(claim_obj=NO_OBJECT, vol_obj=o.id, vol_t=view.now_s)
-        assign["vol_leader"] = table_leader(view, o.id)
+    leader = table_leader(view, o.id)
+    if arbiter(view, o.id) == view.robot and leader != NO_OBJECT:  # it has a leader: join it
+        assign.update(claim_obj=NO_OBJECT, vol_obj=o.id, vol_t=view.now_s, vol_leader=leader)
     if vi(view, "mem_obj") == o.id:
         assign["mem_obj"] = NO_OBJECT
     return assign
@@ -212,9 +250,12 @@ def send_claim(view: View) -> list[Outgoing]:
 
 
 def send_claim_msg(view: View) -> list[Outgoing]:
-    """The pending claim, to its object's arbiter."""
+    """The pending claim, to its object's arbiter (none when that is this robot)."""
     obj = vi(view, "claim_obj")
-    return [msg("claim", arbiter(view, obj), {"j": obj, "t": vi(view, "claim_term")})]
+    dest = arbiter(view, obj)
+    if dest == view.robot:
+        return []
+    return [msg("claim", dest, {"j": obj, "t": vi(view, "claim_term")})]
 
 
 def claim_over(view: View) -> bool:
@@ -268,6 +309,12 @@ def turn(view: View) -> Assign:
 # -- claims, as arbiter and as claimer (every role) ------------------------------------------------
 
 
+def may_arbitrate(view: View) -> bool:
+    """The received claim is on an object this robot arbitrates and may grant now."""
+    j = int(md(view, "j"))
+    return arbiter(view, j) == view.robot and not in_grace(view, j)
+
+
 def arbitrate(view: View) -> Assign:
     """Record the claim when the object has no leader (or this claimer leads it already)."""
     j = int(md(view, "j"))
@@ -275,6 +322,78 @@ def arbitrate(view: View) -> Assign:
         row = (float(j), float(sender(view)), float(md(view, "t")))
         return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
     return {}
+
+
+def _without_claimer(t: tuple[float, ...], obj: int | None, claimer: int) -> tuple[float, ...]:
+    """Deferred claims (object, claimer, term) without `claimer`'s (on `obj`, or on any)."""
+    out: list[float] = []
+    for i in range(0, len(t), 3):
+        if int(t[i + 1]) != claimer or (obj is not None and int(t[i]) != obj):
+            out.extend(t[i : i + 3])
+    return tuple(out)
+
+
+def defer_claim(view: View) -> Assign:
+    """A claim this robot may not answer yet: in a handover grace, or sent by a robot that
+    already knows of a loss which makes this robot the arbiter. Answered by `answer_deferred`
+    once this robot arbitrates the object and its grace is over."""
+    j, r = int(md(view, "j")), sender(view)
+    rows = _without_claimer(vt(view, "deferred"), j, r)
+    return {"deferred": (*rows, float(j), float(r), float(md(view, "t")))}
+
+
+def register(view: View) -> Assign:
+    """A leader re-registers its claim after its arbiter was lost: record it unless the table
+    names another leader (it does not, when the grace outlasts the spread of detections)."""
+    j = int(md(view, "j"))
+    if table_leader(view, j) not in (NO_OBJECT, sender(view)):
+        return {}
+    row = (float(j), float(sender(view)), float(md(view, "t")))
+    return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
+
+
+def deferred_due(view: View) -> bool:
+    """A deferred claim this robot may now answer."""
+    t = vt(view, "deferred")
+    if not t:
+        return False
+    for i in range(0, len(t), 3):
+        j = int(t[i])
+        if arbiter(view, j) == view.robot and not in_grace(view, j):
+            return True
+    return False
+
+
+def answer_deferred(view: View) -> Assign:
+    """Arbitrate the deferred claims now due, in the order they came (the first one wins)."""
+    t, claims = vt(view, "deferred"), vt(view, "claims")
+    kept: list[float] = []
+    answers: list[float] = []
+    for i in range(0, len(t), 3):
+        j, r, term = int(t[i]), int(t[i + 1]), t[i + 2]
+        if arbiter(view, j) != view.robot or in_grace(view, j):
+            kept.extend(t[i : i + 3])
+            continue
+        leader = NO_OBJECT
+        for k in range(0, len(claims), 3):
+            if int(claims[k]) == j:
+                leader = int(claims[k + 1])
+        if leader in (NO_OBJECT, r):
+            claims = (*without(claims, j, 3), float(j), float(r), term)
+            leader = r
+        answers.extend((float(j), float(r), term, float(leader)))
+    return {"deferred": tuple(kept), "claims": claims, "answers": tuple(answers)}
+
+
+def send_deferred(view: View) -> list[Outgoing]:
+    """The answers `answer_deferred` decided on: granted, or taken naming the leader."""
+    t = vt(view, "answers")
+    out = []
+    for i in range(0, len(t), 4):
+        j, r, term, leader = int(t[i]), int(t[i + 1]), int(t[i + 2]), int(t[i + 3])
+        data: dict[str, Scalar] = {"j": j, "t": term, "l": leader}
+        out.append(msg("granted" if leader == r else "taken", r, data))
+    return out
 
 
 def answer_claim(view: View) -> list[Outgoing]:
@@ -304,14 +423,29 @@ def granted_ok(view: View) -> bool:
 
 
 def taken(view: View) -> Assign:
-    """The object has a leader: a robot in Claim volunteers to it; one in Approach moves on."""
+    """The object has a leader: a robot in Claim volunteers to it; one in Approach moves on.
+
+    A leader this robot knows lost means the arbiter has not heard of the loss yet: claim
+    again (next term), until it has and releases the lost leader's claim.
+    """
     j = int(md(view, "j"))
     if j != vi(view, "claim_obj") or md(view, "t") != vi(view, "claim_term"):
         return {}
+    if is_lost(view, int(md(view, "l"))):
+        return {"claim_term": vi(view, "claim_term") + 1}
     if f.role(view) == CLAIM:
         leader = int(md(view, "l"))
         return {"claim_obj": NO_OBJECT, "vol_obj": j, "vol_leader": leader, "vol_t": view.now_s}
     return {"claim_obj": NO_OBJECT, "ignore": ignore(view, j)}
+
+
+def send_taken(view: View) -> list[Outgoing]:
+    """After `taken`: the claim again (the leader named is lost), or the volunteer to join."""
+    if is_lost(view, int(md(view, "l"))) and md(view, "j") == vi(view, "claim_obj"):
+        if vi(view, "claim_term") == int(md(view, "t")) + 1:
+            return send_claim_msg(view)
+        return []
+    return send_join(view)
 
 
 def send_join(view: View) -> list[Outgoing]:
@@ -395,3 +529,92 @@ def decline(view: View) -> list[Outgoing]:
 def resign_stale(view: View) -> list[Outgoing]:
     """Refuse a recruit this robot cannot take: the leader frees the slot."""
     return [msg("resign", sender(view), {"j": int(md(view, "j"))})]
+
+
+# -- a lost peer (every role) ---------------------------------------------------------------------
+
+
+def from_lost(view: View) -> bool:
+    """The received message comes from a peer this robot knows is lost: it is dropped unread
+    (whatever it was sent before dying, or was still in the mailbox when the loss was told)."""
+    lost = vt(view, "lost")
+    return bool(lost) and float(sender(view)) in lost
+
+
+def leads(view: View) -> bool:
+    """This robot leads its object (AttachLead, or Transport as the leader)."""
+    r = f.role(view)
+    return r == LEAD or (r == TRANSPORT and vi(view, "leader") == view.robot)
+
+
+def _successor(team: tuple[int, ...], lost: tuple[float, ...], robot: int) -> int:
+    """Who arbitrates what `robot` arbitrated, once the robots in `lost` (with it) are gone."""
+    return arbiter_among(team, lost, team.index(robot)) if robot in team else NO_OBJECT
+
+
+def note_lost(view: View) -> Assign:
+    """A peer is lost (``peer_lost``, its sender): the books every role keeps forget it.
+
+    It joins the lost peers for good; its claims (as a leader) leave this robot's arbiter
+    table and its deferred claims and bids are dropped. The robot that now arbitrates what the
+    lost peer did starts its handover grace. A volunteer to the lost peer is void: a robot in
+    Claim that was joining it claims the object afresh. A pending claim the lost peer was to
+    answer goes to the new arbiter (`send_lost`), or stays with this robot in Claim if that is
+    it (an optional claim from Approach is dropped). A leader that now arbitrates its own
+    object records its claim itself. The roles' own edges do the rest (`agent.tasks.search`).
+    """
+    p = sender(view)
+    lost = vt(view, "lost")
+    if p == view.robot or float(p) in lost:
+        return {}
+    now_lost = (*lost, float(p))
+    c = cfg(view)
+    claims = vt(view, "claims")
+    kept: list[float] = []
+    for i in range(0, len(claims), 3):
+        if int(claims[i + 1]) != p:
+            kept.extend(claims[i : i + 3])
+    assign: Assign = {
+        "lost": now_lost,
+        "deferred": _without_claimer(vt(view, "deferred"), None, p),
+        "bids": without(vt(view, "bids"), p, 2),
+    }
+    if _successor(c.team, now_lost, p) == view.robot:
+        assign["grace_until"] = view.now_s + c.handover_s
+    role, obj = f.role(view), vi(view, "obj")
+    if vi(view, "vol_leader") == p:
+        assign.update(vol_obj=NO_OBJECT, vol_leader=NO_OBJECT)
+        if role == CLAIM and vi(view, "claim_obj") == NO_OBJECT and vi(view, "vol_obj") == obj:
+            assign.update(claim_obj=obj, claim_x=vf(view, "ox"), claim_y=vf(view, "oy"))
+            assign.update(claim_k=vi(view, "ok"), claim_v=vf(view, "ov"), claim_t=view.now_s)
+            assign["claim_term"] = vi(view, "claim_term") + 1
+    pending = vi(view, "claim_obj")
+    if pending != NO_OBJECT and arbiter_among(c.team, lost, pending) == p:
+        if role == APPROACH and arbiter_among(c.team, now_lost, pending) == view.robot:
+            assign["claim_obj"] = NO_OBJECT
+        else:
+            assign["claim_t"] = view.now_s
+    inherit = obj != NO_OBJECT and arbiter_among(c.team, lost, obj) == p
+    if inherit and leads(view) and arbiter_among(c.team, now_lost, obj) == view.robot:
+        row = (float(obj), float(view.robot), float(vi(view, "lead_term")))
+        kept = [*without(tuple(kept), obj, 3), *row]
+    assign["claims"] = tuple(kept)
+    return assign
+
+
+def send_lost(view: View) -> list[Outgoing]:
+    """After `note_lost`: a leader whose arbiter was lost re-registers with the new one
+    (``reclaim``, with its lead term, so its later release matches); a claim the lost peer
+    was to answer, or one made afresh, goes to the object's arbiter now."""
+    p = sender(view)
+    team = cfg(view).team
+    before = tuple(x for x in vt(view, "lost") if int(x) != p)
+    out: list[Outgoing] = []
+    obj = vi(view, "obj")
+    if leads(view) and obj != NO_OBJECT and arbiter_among(team, before, obj) == p:
+        dest = arbiter(view, obj)
+        if dest != view.robot:
+            out.append(msg("reclaim", dest, {"j": obj, "t": vi(view, "lead_term")}))
+    if vi(view, "claim_obj") != NO_OBJECT and vf(view, "claim_t") == view.now_s:
+        out += send_claim_msg(view)
+    return out

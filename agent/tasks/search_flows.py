@@ -69,6 +69,7 @@ DEFAULTS: Mapping[str, Any] = {
     "stuck_s": 8.0,
     "stuck_m": 0.3,
     "detour_s": 4.0,
+    "handover_s": 5.0,
 }
 
 TOUCH_M = 0.05  # closer than this to an object in the way, a robot backs off before going round
@@ -122,6 +123,7 @@ class SearchConfig:
     stuck_s: float
     stuck_m: float
     detour_s: float
+    handover_s: float  # a new arbiter's grace: it grants no new claim on what it took over
 
 
 CONFIG_FIELDS = frozenset(f.name for f in fields(SearchConfig))

@@ -1,4 +1,5 @@
-"""Search task, part 2: leading (offers, bidding, the books), commitments and carrying.
+"""Search task, part 2: leading (offers, bidding, the books), commitments and carrying, and
+how leaders and committed robots react to a lost peer.
 
 Guards, resets and sends of `agent.tasks.search` (which explains the protocol). A leader's
 books are the variables ``committed`` (robots it counts, slots taken from the moment it
@@ -20,12 +21,15 @@ from agent.tasks.search_claims import (
     claim_of,
     ids,
     ignore,
+    in_grace,
+    is_lost,
     local_free,
     md,
     msg,
     object_data,
     sender,
     settled,
+    table_leader,
     vol_pending,
     without,
 )
@@ -180,7 +184,7 @@ def lead_local(view: View) -> Assign:
 def resign_prev(view: View) -> list[Outgoing]:
     """Tell the leader of the role just left that this robot is no longer committed."""
     leader, obj = vi(view, "prev_leader"), vi(view, "prev_obj")
-    if leader in (NO_OBJECT, view.robot):
+    if leader in (NO_OBJECT, view.robot) or is_lost(view, leader):
         return []
     return [msg("resign", leader, {"j": obj})]
 
@@ -474,3 +478,102 @@ def watch(view: View) -> Assign:
     until = view.now_s + c.detour_s * count
     assign.update(detour=side, detours=count, detour_until=until)
     return assign
+
+
+# -- a lost peer ---------------------------------------------------------------------------------
+
+
+def _has_lost(t: tuple[float, ...], lost: tuple[float, ...]) -> bool:
+    return any(x in lost for x in t)
+
+
+def member_lost(view: View) -> bool:
+    """The leader counts (or has as attached) a robot it knows is lost."""
+    lost = vt(view, "lost")
+    if not lost:
+        return False
+    return _has_lost(vt(view, "committed"), lost) or _has_lost(vt(view, "attached"), lost)
+
+
+def drop_lost(view: View) -> Assign:
+    """Free the slots of the lost robots, and offer them at once."""
+    lost = vt(view, "lost")
+    committed = tuple(x for x in vt(view, "committed") if x not in lost)
+    return {
+        "committed": committed,
+        "attached": tuple(x for x in vt(view, "attached") if x not in lost),
+        "missing": vi(view, "ok") - 1 - len(committed),
+        "offer_t": NONE,
+    }
+
+
+def carrier_lost(view: View) -> bool:
+    """A carrying leader lost one of its carriers: the object cannot move with fewer."""
+    return vi(view, "leader") == view.robot and member_lost(view)
+
+
+def halt(view: View) -> Assign:
+    """Transport → AttachLead: free the lost carriers' slots, the next term of go/hold."""
+    return {**drop_lost(view), "go_term": vi(view, "go_term") + 1}
+
+
+def leader_lost(view: View) -> bool:
+    """The leader this robot is committed to, or carries with, is lost."""
+    leader = vi(view, "leader")
+    return leader != view.robot and is_lost(view, leader)
+
+
+def release_lost(view: View) -> Assign:
+    """Committed or carrying → Explore: the commitment ends with its leader. The object is
+    remembered (unless another is), so the robot goes back to it and claims it afresh: one of
+    the robots that were on it takes the lead, through the object's arbiter."""
+    assign: Assign = {
+        "obj": NO_OBJECT,
+        "leader": NO_OBJECT,
+        "missing": 0,
+        "reported": False,
+        "claim_obj": NO_OBJECT,
+        "vol_obj": NO_OBJECT,
+        "vol_leader": NO_OBJECT,
+    }
+    obj = vi(view, "obj")
+    if vi(view, "mem_obj") == NO_OBJECT and obj != NO_OBJECT:
+        x, y = f.target_xy(view)
+        assign.update(mem_obj=obj, mem_x=x, mem_y=y)
+    return assign
+
+
+def _claim_here(view: View) -> bool:
+    j = vi(view, "claim_obj")
+    return j != NO_OBJECT and arbiter(view, j) == view.robot and not in_grace(view, j)
+
+
+def claim_here_free(view: View) -> bool:
+    """In Claim, with a claim that this robot now arbitrates itself (its arbiter was lost),
+    the grace over and no other leader recorded: it leads."""
+    return _claim_here(view) and table_leader(view, vi(view, "claim_obj")) in (
+        NO_OBJECT,
+        view.robot,
+    )
+
+
+def claim_here_taken(view: View) -> bool:
+    """As `claim_here_free`, but another leader re-registered the object: join it."""
+    return _claim_here(view) and table_leader(view, vi(view, "claim_obj")) not in (
+        NO_OBJECT,
+        view.robot,
+    )
+
+
+def lead_here(view: View) -> Assign:
+    """Lead the object of the claim this robot grants itself (recorded in its table)."""
+    j, term = vi(view, "claim_obj"), vi(view, "claim_term")
+    claims = (*without(vt(view, "claims"), j, 3), float(j), float(view.robot), float(term))
+    return {**lead_granted(view), "claims": claims}
+
+
+def join_here(view: View) -> Assign:
+    """Volunteer to the leader this robot's table records for the object it claimed."""
+    j = vi(view, "claim_obj")
+    leader = table_leader(view, j)
+    return {"claim_obj": NO_OBJECT, "vol_obj": j, "vol_leader": leader, "vol_t": view.now_s}
