@@ -1,9 +1,10 @@
 """A log-bucketed latency histogram small enough to travel in one report ``Event``.
 
-Buckets grow by ``GROWTH`` (25 %) from ``FIRST_S`` (10 µs), so ``BUCKETS`` of them span 10 µs
-to about 5 s (slower ones count in the last) and fit in an event's data (at most 64 items). A
-percentile is read as the upper edge of the bucket that holds it: at most 25 % above the true
-value, never below it, which is the safe side for a latency target. Histograms from many
+Buckets grow by ``GROWTH`` (15 %) from ``FIRST_S`` (50 µs), so ``BUCKETS`` of them span 50 µs
+to about 0.3 s (faster ones count in the first, slower ones in the last) and fit in an event's
+data (at most 64 items). A percentile is read as the upper edge of the bucket that holds it:
+at most 15 % above the true value, never below it, which is the safe side for a latency
+target. Histograms from many
 receivers merge by adding counts, so a team's percentiles come from all of its samples.
 """
 
@@ -12,9 +13,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-FIRST_S = 10e-6
-GROWTH = 1.25
-BUCKETS = 60
+FIRST_S = 50e-6
+GROWTH = 1.15
+BUCKETS = 64
 
 
 def bucket_of(latency_s: float) -> int:

@@ -15,6 +15,7 @@ file Zenoh rejects) or 1 (an endpoint in use, no router to connect to).
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import os
 import pickle
@@ -52,7 +53,11 @@ def configure_logging(level: int) -> None:
 def run(launch: RobotLaunch) -> int:
     """Run the robot to the end; its exit code."""
     netem = Netem(launch.netem, launch.netem_seed)
-    return asyncio.run(run_robot(launch.settings, launch.cfg, launch.engine.build(), netem))
+    engine = launch.engine.build()
+    # What exists now lives as long as the process: keep it out of the collector's full
+    # passes, which otherwise stall a step for milliseconds now and then.
+    gc.freeze()
+    return asyncio.run(run_robot(launch.settings, launch.cfg, engine, netem))
 
 
 def write_launch(launch: RobotLaunch, directory: str | None = None) -> Path:

@@ -120,7 +120,7 @@ def report(r: dict[str, Any]) -> str:
             f"mean {r['robot_pss_mb_mean']} MB; world RSS {r['world_rss_mb']} MB",
             f"  robot-to-robot latency p50 {r['latency_p50_ms']} ms ({mark('latency_p50')}), "
             f"p99 {r['latency_p99_ms']} ms ({mark('latency_p99')}) over "
-            f"{r['latency_samples']} state messages (upper bucket edges, <= 25% high)",
+            f"{r['latency_samples']} state messages (upper bucket edges, <= 15% high)",
             f"  machine: {r['cores']} cores, load average {r['load_avg_1m']} at the end",
         ]
     )

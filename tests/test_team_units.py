@@ -83,11 +83,12 @@ def test_the_latency_histogram_merges_and_reads_percentiles_from_above() -> None
     a.merge(Histogram.from_data(b.to_data()))
     assert a.total == 100
     p50, p99, p100 = a.percentile_s(0.5), a.percentile_s(0.99), a.percentile_s(1.0)
-    assert p50 is not None and 0.0004 <= p50 <= 0.0004 * 1.25
-    assert p99 == p50 and p100 is not None and 0.015 <= p100 <= 0.015 * 1.25
+    assert p50 is not None and 0.0004 <= p50 <= 0.0004 * 1.15
+    assert p99 == p50 and p100 is not None and 0.015 <= p100 <= 0.015 * 1.15
     assert Histogram().percentile_s(0.5) is None
     assert Histogram.from_data({"b999": 3, "x": 1, "b1": -2}).total == 0
-    assert upper_edge_s(0) == pytest.approx(10e-6)
+    assert upper_edge_s(0) == pytest.approx(50e-6)
+    assert len(Histogram.from_data({f"b{i}": 1 for i in range(99)}).to_data()) <= 64
 
 
 def test_a_message_sent_on_this_tick_waits_for_the_next_step() -> None:

@@ -6,7 +6,9 @@ This is the only module in the project that imports ``zenoh``. Everything else s
 ``wire.bus.Bus``: ``publish(key, msg)`` and ``subscribe(key_expr, handler)``, with messages
 from ``wire.messages`` / ``wire.body`` and keys from ``wire.bus``.
 
-**Threads.** Zenoh delivers samples on its own threads. Those callbacks do almost nothing:
+**Threads.** Zenoh delivers samples on its own threads and hands each to a Python thread of
+the subscriber's (its default; run on Zenoh's own thread instead, a callback would stall
+Zenoh's receiving whenever the loop holds the GIL). Those callbacks do almost nothing:
 check the payload size, copy the bytes, and append ``(subscription, key, bytes)`` to one
 bounded inbox under a lock, stamped with the wall clock (``arrival_wall_s`` while its handler
 runs: when the message reached this process). The asyncio loop is woken with
