@@ -2,9 +2,9 @@
 
 Theory of operation
 -------------------
-*Topology.* By default every process is a Zenoh peer on 127.0.0.1 with an explicit endpoint
-from a free port: the world listens, each robot listens on its own port and connects to the
-world, and Zenoh's gossip meshes the robots (no multicast scouting). With ``router`` the
+*Topology.* By default every process is a Zenoh peer on 127.0.0.1: the world listens on a
+free port, each robot listens on a port the OS gives it as it binds and connects to the world,
+and Zenoh's gossip meshes the robots (no multicast scouting). With ``router`` the
 launcher also starts ``rolecast router`` and every process is a client of it, the shape of a
 team spread over hosts.
 
@@ -57,6 +57,10 @@ POLL_S = 0.05
 # first, or every robot waits on a late tick. Robots are the team's workload: nice 10.
 ROBOT_NICE = 10
 PR_SET_PDEATHSIG = 1
+# Robots listen on a port the OS picks as they bind (Zenoh's gossip tells their peers which):
+# a port chosen here beforehand could be taken by another process's outgoing connection
+# before a robot, started a moment later, binds it.
+ROBOT_LISTEN = "tcp/127.0.0.1:0"
 Say = Callable[[str], None]
 
 
@@ -260,7 +264,7 @@ class Team:
         world_ep = endpoint(free_port())
         self.endpoint = world_ep
         return ["--listen", world_ep], lambda: [
-            "--listen", endpoint(free_port()), "--connect", world_ep,
+            "--listen", ROBOT_LISTEN, "--connect", world_ep,
         ]  # fmt: skip
 
     def poll(self) -> bool:
