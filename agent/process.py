@@ -107,6 +107,9 @@ class TeamBus(Protocol):
 
     def watch_alive(self, key_expr: str, on_change: AliveHandler) -> Subscription: ...
 
+    def flush(self) -> None:
+        """Deliver now what waits for a wake-up (``wake=False`` subscriptions)."""
+
 
 @dataclass(frozen=True, slots=True)
 class RobotConfig:
@@ -419,6 +422,9 @@ class RobotProcess:
         self._beat_pending = None
         if self._done.is_set():
             return
+        # Awake mid-tick anyway: take in the peer traffic so far now, while the team is idle,
+        # rather than on the next observation, when every robot is busy and the world waits.
+        self.bus.flush()
         self._beats += 1
         beat = State(self.cfg.robot, self._beats, obs.t_s, self.engine.mode, 0, obs.pose, obs.vel)
         self.bus.publish(state_key(self.cfg.team, self.cfg.robot), self._stamped(beat))

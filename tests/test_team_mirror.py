@@ -121,6 +121,9 @@ class RecordingBus:
     def watch_alive(self, key_expr: str, on_change: Any) -> Any:
         raise AssertionError("not used")
 
+    def flush(self) -> None:
+        pass
+
 
 def test_a_robot_reports_its_task_state_before_its_command_and_only_when_it_changed() -> None:
     sim = WorldSim(load_scenario(SMALL), child_seed(1, "world"))

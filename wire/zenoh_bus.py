@@ -467,6 +467,7 @@ class ZenohBus:
         self._published = self._publish_errors = 0
         # When the sample being delivered reached this process (wall clock, set by the drain).
         self.arrival_wall_s = 0.0
+        self._draining = False
 
     @classmethod
     async def open(
@@ -625,7 +626,21 @@ class ZenohBus:
 
     # the loop side
 
+    def flush(self) -> None:
+        """Deliver now, on the loop thread, everything queued (what ``wake=False``
+        subscriptions left waiting included); nothing when called from a handler (the drain
+        under way goes on in order)."""
+        if not self._closed and not self._draining:
+            self._drain()
+
     def _drain(self) -> None:
+        self._draining = True
+        try:
+            self._deliver_batch()
+        finally:
+            self._draining = False
+
+    def _deliver_batch(self) -> None:
         batch, more = self._inbox.take(DRAIN_MAX)
         for sub, key, value, arrived_s in batch:
             if self._closed or sub.closed:
