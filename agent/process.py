@@ -12,13 +12,17 @@ the outbox (States on the robot's state key, Events and Acks on its event key) a
 command. So a message sent at tick k reaches a peer's engine at tick k+1 at the earliest, as in
 bench mode, and the world knows that a robot whose command came in has sent its messages too.
 Handlers run on the loop thread (``ZenohBus`` hands each batch of samples over there), so a
-step is never interrupted by a message.
+step is never interrupted by a message. Peer messages do not wake the loop (``wake=False``):
+they are only used at the next step, and are taken in either when the robot's heartbeat timer
+wakes it mid-tick or, at the latest, just before the next observation.
 
 *Failure detection* (``agent.liveness``). Every robot declares a liveliness token and watches
 its peers' tokens; its State broadcasts are its heartbeats, checked against a deadline in sim
 time. A task whose engine broadcasts no states (``state_period_s=None``) gets heartbeat States
-from the shell instead, through the same lossy layer; they are not handed to its engine (in
-bench mode it never sees a State either), and their link counters are reported apart. A lost
+from the shell instead (every ``heartbeat_period_s`` of sim time, each robot at its own phase
+of the tick, so that the team's heartbeats do not all land while every robot is stepping),
+through the same lossy layer; they are not handed to its engine (in bench mode it never sees a
+State either), and their link counters are reported apart. A lost
 peer is logged, reported on the trace key, forgotten by the engine and announced to the role
 code by an injected ``peer_lost`` event whose sender is the lost robot; its messages are
 dropped until it is back.
@@ -287,7 +291,7 @@ class RobotProcess:
     def _subscribe(self) -> None:
         team, me = self.cfg.team, self.cfg.robot
         self._subs += [
-            # Peer messages wait for the next observation's wake-up: only a step uses them.
+            # Peer messages wait for a wake-up (see the module docstring): only a step uses them.
             self.lossy.subscribe(state_key(team, "*"), self._on_peer, wake=False),
             self.lossy.subscribe(event_key(team, "*"), self._on_peer, wake=False),
             self.bus.subscribe(obs_key(team, me), self._on_obs),
