@@ -14,7 +14,7 @@ import asyncio
 import os
 import signal
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ import pytest_asyncio
 from agent.tasks.search_flows import COMMITMENTS, LEAD, TRANSPORT
 from rolecast.launcher import Team, TeamOptions
 from rolecast.team_compose import resolved
+from tests.test_team import until
 from wire.messages import Event
 from wire.team import REPORT_PEER_LOST, REPORT_STATE, decode_state, trace_key
 from wire.zenoh_bus import ZenohBus, ZenohSettings, free_port
@@ -89,17 +90,6 @@ async def search_team() -> AsyncIterator[tuple[Team, Watcher]]:
         if bus is not None:
             await bus.close()
         team.close()
-
-
-async def until(done: Callable[[], bool], timeout_s: float, what: str) -> None:
-    async def poll() -> None:
-        while not done():
-            await asyncio.sleep(0.01)
-
-    try:
-        await asyncio.wait_for(poll(), timeout_s)
-    except TimeoutError:
-        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}") from None
 
 
 @pytest.mark.asyncio
