@@ -47,10 +47,8 @@ nothing of what it does, so a robot that records nothing imports nothing for it.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import itertools
 import logging
-import signal
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
@@ -86,14 +84,13 @@ from wire.team import (
     trace_key,
     usage,
 )
-from wire.zenoh_bus import ZenohBus, ZenohSettings
+from wire.zenoh_bus import ZenohSettings, process_bus
 
 log = logging.getLogger(__name__)
 
 PEER_LOST = "peer_lost"
 AliveHandler = Callable[[str, bool], None]
 StepHook = Callable[[Observation, StepResult], None]
-SIGNALS = (signal.SIGTERM, signal.SIGINT)
 HOLD_MAX_S = 1.0
 KEPT_MAX = 20_000  # reports kept for resending (a few MB at most)
 PROBE_KEY = "tx_wall_s"  # stamped into State data when probing latency
@@ -545,24 +542,7 @@ async def run_robot(
     on_step: StepHook | None = None,
 ) -> int:
     """Open the bus, run the robot until the run ends or a signal stops it; the exit code."""
-    bus = await asyncio.wait_for(ZenohBus.open(settings), open_timeout_s)
-    loop = asyncio.get_running_loop()
-    # asyncio leaves the default handlers behind; the ones from before (a recording's flush)
-    # come back, so a signal while the bus closes still flushes.
-    before = {sig: signal.getsignal(sig) for sig in SIGNALS}
-    try:
+    async with process_bus(settings, open_timeout_s) as (bus, stop_on):
         robot = RobotProcess(cfg, engine, bus, netem, on_step=on_step)
-        for sig in SIGNALS:
-            loop.add_signal_handler(sig, robot.stop)
+        stop_on(robot.stop)
         return await robot.run()
-    finally:
-        _restore_signals(loop, before)
-        await bus.close()
-
-
-def _restore_signals(loop: asyncio.AbstractEventLoop, before: Mapping[signal.Signals, Any]) -> None:
-    for sig, handler in before.items():
-        with contextlib.suppress(ValueError, RuntimeError):
-            loop.remove_signal_handler(sig)
-            if handler is not None:
-                signal.signal(sig, handler)

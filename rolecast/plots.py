@@ -88,25 +88,15 @@ def series_plot(
     title: str,
 ) -> Path:
     """Mean ± 95% CI of each series over x; series maps a name to {x: [values]}."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for name, by_x in series.items():
-        xs = sorted(by_x)
-        stats = [mean_ci95(by_x[x]) for x in xs]
-        means = [m for m, _ in stats]
-        half = [h for _, h in stats]
-        color = SERIES_COLORS.get(name)
-        ax.errorbar(xs, means, yerr=half, marker="o", capsize=3, label=name, color=color)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    if len(series) > 1:
-        ax.legend()
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    intervals = {
+        name: {x: _around(*mean_ci95(values)) for x, values in by_x.items()}
+        for name, by_x in series.items()
+    }
+    return interval_plot(intervals, out, xlabel=xlabel, ylabel=ylabel, title=title)
+
+
+def _around(mean: float, half: float) -> tuple[float, float, float]:
+    return mean, mean - half, mean + half
 
 
 def timeline_plot(

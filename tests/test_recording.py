@@ -40,7 +40,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _read(path: Path) -> tuple[set[str], Counter[str], Counter[str]]:
+def read_entities(path: Path) -> tuple[set[str], Counter[str], Counter[str]]:
     """(static entities, rows per temporal entity, robot frames: body rows with positions)."""
     static: set[str] = set()
     rows: Counter[str] = Counter()
@@ -94,7 +94,7 @@ def test_bench_run_with_record_writes_an_rrd_with_every_entity_and_one_frame_per
     [store] = reader.recordings()
     assert store.application_id == APPLICATION_ID
     assert reader.blueprints(), "the default layout is in the file"
-    static, rows, frames = _read(rrd)
+    static, rows, frames = read_entities(rrd)
     assert set(STATIC) <= static
     assert "/world/objects/0" in rows
     for robot in (1, 2):
@@ -155,7 +155,7 @@ def test_rerun_url_streams_to_a_listening_server(tmp_path: Path) -> None:
         server.wait(timeout=10)
     with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
         warnings.simplefilter("ignore")
-        _static, _rows, frames = _read(saved)
+        _static, _rows, frames = read_entities(saved)
     assert frames["/robots/1/body"] == _ticks(json.loads(out.stdout))
 
 
@@ -209,12 +209,12 @@ def team_files(tmp_path: Path) -> Iterator[dict[str, Path]]:
 def test_merge_joins_per_process_recordings_into_one_run_with_every_robot(
     team_files: dict[str, Path], tmp_path: Path
 ) -> None:
-    robot_only = _read(team_files["robot-1"])[1]
+    robot_only = read_entities(team_files["robot-1"])[1]
     assert "/robots/2/role" not in robot_only and "/robots/1/velocity" not in robot_only
     merged = merge(list(team_files.values()), tmp_path / "team.rrd")
     [store] = RrdReader(merged).recordings()
     assert (store.application_id, store.recording_id) == (APPLICATION_ID, "team-run")
-    _static, rows, frames = _read(merged)
+    _static, rows, frames = read_entities(merged)
     for robot in (1, 2):
         assert rows[f"/robots/{robot}/role"] > 0  # from the robot's own process
         assert frames[f"/robots/{robot}/body"] == 50  # 5 s of 0.1 s ticks, from the world
@@ -252,7 +252,7 @@ def test_sigterm_flushes_the_recording_into_a_complete_file(tmp_path: Path) -> N
         if proc.stdout is not None:
             proc.stdout.close()
     # A file cut off without its footer makes rerun warn, and warnings are errors here.
-    _static, _rows, frames = _read(rrd)
+    _static, _rows, frames = read_entities(rrd)
     assert frames["/robots/1/body"] == 30
 
 

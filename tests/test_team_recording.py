@@ -25,6 +25,7 @@ from rolecast.recording import APPLICATION_ID
 from rolecast.recording_tools import RecordingError
 from rolecast.team_compose import resolved
 from rolecast.team_recording import TeamRecording
+from tests.test_recording import read_entities
 
 REPO = Path(__file__).resolve().parents[1]
 COMM = REPO / "scenarios" / "manipulation" / "comm-failure.toml"  # two robots
@@ -42,22 +43,8 @@ def quiet(line: str) -> None:
 
 def read(path: Path) -> tuple[list[tuple[str, str]], set[str], Counter[str], Counter[str]]:
     """([(application id, recording id)], static entities, rows, body rows with positions)."""
-    reader = RrdReader(path)
-    stores = [(s.application_id, s.recording_id) for s in reader.recordings()]
-    static: set[str] = set()
-    rows: Counter[str] = Counter()
-    frames: Counter[str] = Counter()
-    for chunk in reader.stream():
-        if chunk.is_static:
-            static.add(chunk.entity_path)
-            continue
-        rows[chunk.entity_path] += chunk.num_rows
-        batch = chunk.to_record_batch()
-        for name in batch.schema.names:
-            if name.endswith("Points2D:positions"):
-                column = batch.column(name)
-                frames[chunk.entity_path] += len(column) - column.null_count
-    return stores, static, rows, frames
+    stores = [(s.application_id, s.recording_id) for s in RrdReader(path).recordings()]
+    return (stores, *read_entities(path))
 
 
 def test_a_two_robot_team_run_writes_one_merged_recording_of_every_process(

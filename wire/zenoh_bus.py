@@ -66,10 +66,11 @@ import json
 import logging
 import os
 import re
+import signal
 import socket
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Literal, Self, TypeVar, cast, get_args
@@ -698,6 +699,39 @@ class ZenohRouter:
         self._closed = True
         session: Any = self._session
         return await _bounded_in_thread(session.close, timeout_s, "zenoh-router-close")
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+StopOn = Callable[[Callable[[], None]], None]
+
+
+@contextlib.asynccontextmanager
+async def process_bus(
+    settings: ZenohSettings, open_timeout_s: float
+) -> AsyncIterator[tuple[ZenohBus, StopOn]]:
+    """A process shell's bus, and how to have SIGTERM/SIGINT call its stop().
+
+    At the end the signal handlers from before come back (asyncio would leave the default ones
+    behind; a recording's flush, say, must still run on a signal while the bus closes), then the
+    bus closes, bounded.
+    """
+    bus = await asyncio.wait_for(ZenohBus.open(settings), open_timeout_s)
+    loop = asyncio.get_running_loop()
+    before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+
+    def stop_on(stop: Callable[[], None]) -> None:
+        for sig in STOP_SIGNALS:
+            loop.add_signal_handler(sig, stop)
+
+    try:
+        yield bus, stop_on
+    finally:
+        for sig, handler in before.items():
+            with contextlib.suppress(ValueError, RuntimeError):
+                loop.remove_signal_handler(sig)
+                if handler is not None:
+                    signal.signal(sig, handler)
+        await bus.close()
 
 
 async def run_router(

@@ -45,7 +45,6 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
-import signal
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -74,7 +73,7 @@ from wire.team import (
     trace_key,
     usage,
 )
-from wire.zenoh_bus import ZenohBus, ZenohSettings
+from wire.zenoh_bus import ZenohSettings, process_bus
 from world.pacing import Pacer, PaceStats
 from world.sim import WorldSim
 
@@ -84,7 +83,6 @@ TickHook = Callable[[WorldSim, Mapping[int, Observation]], None]
 ReportHook = Callable[[str, Event], None]
 GoneHook = Callable[[int], None]  # a robot whose process has gone
 AliveHandler = Callable[[str, bool], None]
-SIGNALS = (signal.SIGTERM, signal.SIGINT)
 STOPPED = "stopped"
 ALL_LOST = "all robots lost"
 TIME_LIMIT = "time limit"
@@ -508,26 +506,9 @@ async def run_world(
     open_timeout_s: float = 15.0,
 ) -> WorldOutcome:
     """Open the bus, run the world until the run ends or a signal stops it."""
-    bus = await asyncio.wait_for(ZenohBus.open(settings), open_timeout_s)
-    loop = asyncio.get_running_loop()
-    # asyncio leaves the default handlers behind; the ones from before (a recording's flush)
-    # come back, so a signal while the bus closes still flushes.
-    before = {sig: signal.getsignal(sig) for sig in SIGNALS}
-    try:
+    async with process_bus(settings, open_timeout_s) as (bus, stop_on):
         proc = WorldProcess(cfg, world, bus, on_tick=on_tick, on_report=on_report, on_gone=on_gone)
-        for sig in SIGNALS:
-            loop.add_signal_handler(sig, proc.stop)
+        stop_on(proc.stop)
         outcome = await proc.run()
         outcome.bus = dataclasses.asdict(bus.stats)
         return outcome
-    finally:
-        _restore_signals(loop, before)
-        await bus.close()
-
-
-def _restore_signals(loop: asyncio.AbstractEventLoop, before: Mapping[signal.Signals, Any]) -> None:
-    for sig, handler in before.items():
-        with contextlib.suppress(ValueError, RuntimeError):
-            loop.remove_signal_handler(sig)
-            if handler is not None:
-                signal.signal(sig, handler)
