@@ -321,22 +321,14 @@ def test_the_launcher_leaves_no_process_behind(fault: str) -> None:
 def test_docker_compose_file_is_valid_for_compose_1_29() -> None:
     # scripts/test.sh installs Debian's docker-compose 1.29 (no engine needed) when missing.
     assert shutil.which("docker-compose"), "docker-compose is not installed: see scripts/test.sh"
-    result = subprocess.run(
-        ["docker-compose", "-f", str(REPO / "docker-compose.yml"), "config", "-q"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=REPO,
-    )
+
+    def compose(*args: str) -> subprocess.CompletedProcess[str]:
+        argv = ["docker-compose", "-f", str(REPO / "docker-compose.yml"), "config", *args]
+        return subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=REPO)
+
+    result = compose("-q")
     assert result.returncode == 0, result.stderr
-    config = subprocess.run(
-        ["docker-compose", "-f", str(REPO / "docker-compose.yml"), "config", "--services"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=REPO,
-    )
-    services = set(config.stdout.split())
+    services = set(compose("--services").stdout.split())
     assert {"router", "world", "robot1", "robot2"} <= services, services
 
 
