@@ -12,9 +12,11 @@ team spread over hosts.
 terminal reaches only the launcher, which then stops the children in order. Children are told
 the launcher's pid (``ROLECAST_PARENT_PID``) and ask the kernel to send them SIGTERM should the
 launcher die without cleaning up (``die_with_parent``), so even a SIGKILLed launcher leaves no
-team running. Robots run ``robot_nice`` steps below the launcher's CPU priority (10 by default):
-on a machine with fewer cores than processes the world, which paces physics in real time,
-then gets the CPU first when it wakes, instead of queueing behind the team it waits for.
+team running. Robots run ``robot_nice`` steps below the launcher's CPU priority (10 by default),
+their sessions' scheduling groups too (Linux's autogroup: otherwise each session is a group of
+its own, and nice values only rank processes within a group): on a machine with fewer cores
+than processes the world, which paces physics in real time, then gets the CPU first when it
+wakes, instead of queueing behind the team it waits for.
 
 *Teardown* (on success, failure, a crashed child, Ctrl-C, SIGTERM or SIGHUP, and at exit):
 SIGTERM to every child's process group, up to ``stop_timeout_s`` for them to end, then SIGKILL
@@ -57,6 +59,7 @@ POLL_S = 0.05
 # first, or every robot waits on a late tick. Robots are the team's workload: nice 10.
 ROBOT_NICE = 10
 PR_SET_PDEATHSIG = 1
+AUTOGROUP = "/proc/self/autogroup"
 # Robots listen on a port the OS picks as they bind (Zenoh's gossip tells their peers which):
 # a port chosen here beforehand could be taken by another process's outgoing connection
 # before a robot, started a moment later, binds it.
@@ -86,8 +89,17 @@ def die_with_parent() -> None:
 
 
 def _lower_priority(nice: int) -> None:
+    """Run `nice` steps below the launcher, also where the kernel groups by session.
+
+    With autogroup scheduling (Linux's default), every session is a scheduling group of its
+    own and a process's nice value only orders it within its group: a child in a new session
+    would compete with the world as an equal whatever its nice value. So the group (this
+    child's alone) is given the same nice value.
+    """
     with contextlib.suppress(OSError):
-        os.nice(nice)
+        value = os.nice(nice)
+        with open(AUTOGROUP, "w") as group:
+            group.write(str(value))
 
 
 @dataclass

@@ -25,7 +25,7 @@ import pytest
 import pytest_asyncio
 
 from agent.liveness import heartbeat_deadline_s
-from rolecast.launcher import Team, TeamOptions, endpoint, run_team
+from rolecast.launcher import Supervisor, Team, TeamOptions, endpoint, run_team
 from rolecast.team_compose import resolved
 from rolecast.world_run import RunOptions, run_file
 from wire.bus import state_key
@@ -313,6 +313,22 @@ def test_the_launcher_leaves_no_process_behind(fault: str) -> None:
     finally:
         launcher.kill()
         kill_strays(pids)
+
+
+def test_a_robot_runs_below_the_world_also_in_its_own_scheduling_group() -> None:
+    # A child has a session of its own; with autogroup scheduling its nice value alone would not
+    # rank it below the world (see rolecast.launcher._lower_priority).
+    supervisor = Supervisor(quiet)
+    child = supervisor.spawn("sleeper", [sys.executable, "-c", "import time; time.sleep(30)"], 7)
+    try:
+        assert os.getpriority(os.PRIO_PROCESS, child.pid) == os.getpriority(os.PRIO_PROCESS, 0) + 7
+        assert os.getsid(child.pid) == child.pid != os.getsid(0)
+        group = Path(f"/proc/{child.pid}/autogroup")
+        if group.exists():  # a kernel built with autogroup scheduling
+            assert group.read_text().split()[-1] == str(os.getpriority(os.PRIO_PROCESS, child.pid))
+    finally:
+        supervisor.teardown()
+    assert child.proc.poll() is not None
 
 
 # -- docker compose --------------------------------------------------------------------------
