@@ -8,6 +8,11 @@ threads too, and RSS and PSS from /proc) and reports it with its final counters;
 their state broadcasts with the wall clock and histogram the latency of every one they receive
 (``agent.latency``), so the figures are the team's own, not a side channel's. The targets are
 the issue's.
+
+With ``floor`` the benchmark then measures the machine without the team
+(``rolecast.bench_floor``): the world's pacing loop alone, and bare Zenoh peers beating at the
+team's measured heartbeat rate with its heartbeat's size. A figure the team misses while the
+floor misses it too is the machine's, not the team's.
 """
 
 from __future__ import annotations
@@ -17,13 +22,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rolecast.launcher import TeamOptions, run_team
+from agent.process import PROBE_KEY
+from rolecast.bench_floor import pacing_floor, zenoh_floor
+from rolecast.launcher import TeamFailure, TeamOptions, run_team
 from rolecast.team_compose import resolved
+from wire.codec import encode
+from wire.messages import State
 
 REPO = Path(__file__).resolve().parent.parent
 SEARCH = REPO / "scenarios" / "search" / "paper.toml"
 FALLBACK = REPO / "scenarios" / "manipulation" / "leadership-request.toml"
 TICK_WALL_S = 0.1
+Say = Callable[[str], None]
 TARGETS = {
     "overrun_rate_max": 0.01,
     "latency_p50_ms_max": 1.0,
@@ -33,8 +43,15 @@ TARGETS = {
 }
 
 
-def measure(scenario: Path | None, seconds: float, say: Callable[[str], None]) -> dict[str, Any]:
-    """Run the team for `seconds` of wall time, ticking at 10 Hz; the figures."""
+def measure(
+    scenario: Path | None,
+    seconds: float,
+    say: Callable[[str], None],
+    *,
+    floor_s: float | None = 20.0,
+) -> dict[str, Any]:
+    """Run the team for `seconds` of wall time, ticking at 10 Hz; the figures (then, unless
+    `floor_s` is None, this machine's floor, measured for `floor_s` of wall time each)."""
     path = scenario or (SEARCH if SEARCH.exists() else FALLBACK)
     if scenario is None and path is FALLBACK:
         say(f"bench team: {SEARCH} does not exist; falling back to {FALLBACK}")
@@ -44,7 +61,31 @@ def measure(scenario: Path | None, seconds: float, say: Callable[[str], None]) -
     say(f"bench team: {len(ids) + 1} processes, rtf {rtf:g}, {seconds:g} s of wall time")
     opts = TeamOptions(path, rtf=rtf, seed=1, duration_s=seconds * rtf, probe=True)
     summary = run_team(opts, ids, seconds * rtf, say)
-    return {**figures(summary, path, len(ids)), "rtf": rtf}
+    result = {**figures(summary, path, len(ids)), "rtf": rtf}
+    if floor_s is not None:
+        result["floor"] = floor(result, sc.dt_s / rtf, sc.sense_every_steps, floor_s, say)
+    return result
+
+
+def floor(
+    team: dict[str, Any], step_wall_s: float, sense_every: int, seconds: float, say: Say
+) -> dict[str, Any]:
+    """The machine without the team, on the team's schedule (``rolecast.bench_floor``)."""
+    say(f"bench team: the floor: the pacing loop alone for {seconds:g} s")
+    pacing = pacing_floor(seconds, step_wall_s, sense_every)
+    robots, samples = team["processes"] - 1, team["latency_samples"]
+    if robots < 2 or not samples:
+        return {"pacing": pacing, "zenoh": None}
+    # Each of the robots' heartbeats reaches the robots - 1 others.
+    period_s = robots * (robots - 1) * team["wall_s"] / samples
+    beat = State(1, 1, 0.0, "Explore", 0, (1.0, 2.0, 0.5), (0.1, 0.2, 0.0), {PROBE_KEY: 1e9})
+    say(f"bench team: the floor: {robots} bare Zenoh peers, a beat every {period_s:.3f} s")
+    try:
+        zenoh = zenoh_floor(robots, seconds, period_s, len(encode(beat)), say=lambda _line: None)
+    except TeamFailure as exc:  # the team's figures stand without it
+        say(f"bench team: the floor: {exc}")
+        return {"pacing": pacing, "zenoh": {"error": str(exc)}}
+    return {"pacing": pacing, "zenoh": zenoh}
 
 
 def figures(summary: dict[str, Any], path: Path, robots: int) -> dict[str, Any]:
@@ -122,5 +163,27 @@ def report(r: dict[str, Any]) -> str:
             f"p99 {r['latency_p99_ms']} ms ({mark('latency_p99')}) over "
             f"{r['latency_samples']} state messages (upper bucket edges, <= 15% high)",
             f"  machine: {r['cores']} cores, load average {r['load_avg_1m']} at the end",
+            *_floor_lines(r.get("floor")),
         ]
     )
+
+
+def _floor_lines(floor: dict[str, Any] | None) -> list[str]:
+    if floor is None:
+        return []
+    pace, bare = floor["pacing"], floor["zenoh"]
+    lines = [
+        f"  floor, the pacing loop alone on this machine: tick overrun rate "
+        f"{pace['overrun_rate']:.2%}, late physics steps {pace['late_steps']} of "
+        f"{pace['steps']}, worst lag {pace['lag_max_ms']} ms"
+    ]
+    if bare is not None and "error" in bare:
+        lines.append(f"  floor, bare Zenoh peers: not measured ({bare['error']})")
+    elif bare is not None:
+        lines.append(
+            f"  floor, {bare['peers']} bare Zenoh peers at the team's heartbeat rate: latency "
+            f"p50 {bare['latency_p50_ms']} ms, p99 {bare['latency_p99_ms']} ms over "
+            f"{bare['latency_samples']} messages; {bare['cores']:.2f} cores, RSS "
+            f"{bare['rss_mb_mean']} MB per peer"
+        )
+    return lines

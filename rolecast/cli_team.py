@@ -241,9 +241,16 @@ def bench_team(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     seconds: float = typer.Option(60.0, min=5.0, help="Wall seconds to measure."),
     scenario: Path | None = typer.Option(None, help="Scenario (default: the search scenario)."),
+    floor_s: float = typer.Option(
+        20.0, "--floor-seconds", min=0.0, help="Wall seconds per floor measurement (0: none)."
+    ),
 ) -> None:
-    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency."""
+    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency;
+    then the floor: the same pacing and bare Zenoh peers on this machine without the team."""
     from rolecast.bench_team import measure, report
 
-    result = _guard(lambda: measure(scenario, seconds, lambda s: typer.echo(s, err=True)))
+    def say(line: str) -> None:
+        typer.echo(line, err=True)
+
+    result = _guard(lambda: measure(scenario, seconds, say, floor_s=floor_s or None))
     typer.echo(json.dumps(result) if as_json else report(result))

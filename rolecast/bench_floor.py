@@ -1,0 +1,106 @@
+"""What this machine does without the team: the floor under `rolecast bench team`'s figures.
+
+Two measurements, each on the team's own schedule, so a figure the team misses can be read
+as the team's cost or the machine's:
+
+* **pacing**: the world's pacing loop (``world.pacing.Pacer``, an asyncio sleep before each
+  physics step, a tick every ``sense_every`` steps) with nothing else to do: the share of
+  ticks that start more than the world's tolerance late, counted as the world counts them.
+  On a virtual machine whose host runs the virtual CPUs when it can, this is not zero.
+* **zenoh**: as many bare Zenoh peers as the team has robots (``wire.zenoh_floor``: the
+  team's Zenoh configuration, no codec, no event loop, no engine), at the robots' CPU
+  priority, each publishing a payload of the team's heartbeat size at the team's measured
+  heartbeat rate; their one-way latencies histogrammed as the team's are
+  (``agent.latency``), their CPU and memory as the team's processes report theirs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from agent.latency import Histogram
+from rolecast.launcher import ROBOT_LISTEN, ROBOT_NICE, Say, Supervisor, TeamFailure, endpoint
+from wire.zenoh_bus import free_port
+from world.pacing import Pacer
+
+SETTLE_S = 3.0  # wire.zenoh_floor.SETTLE_S: the peers' start before they beat
+EXIT_GRACE_S = 30.0  # beyond the beating and settling, for every peer to start and write
+
+
+def pacing_floor(seconds: float, period_s: float, sense_every: int) -> dict[str, Any]:
+    """The world's pacing loop alone for `seconds` of wall time: late ticks and steps."""
+    return asyncio.run(_pace(seconds, period_s, sense_every))
+
+
+async def _pace(seconds: float, period_s: float, sense_every: int) -> dict[str, Any]:
+    loop = asyncio.get_running_loop()
+    pacer = Pacer(loop.time(), period_s, 1.0)
+    ticks = late_ticks = 0
+    for step in range(1, round(seconds / period_s) + 1):
+        await asyncio.sleep(pacer.wait_s(step, loop.time()))
+        pacer.started(step, loop.time())
+        if step % sense_every == 0:  # the world publishes a tick after this step
+            ticks += 1
+            late_ticks += loop.time() - pacer.deadline(step) > pacer.tolerance_s
+    stats = pacer.stats
+    return {
+        "ticks": ticks,
+        "overrun_rate": round(late_ticks / ticks, 6) if ticks else 0.0,
+        "late_steps": stats.late,
+        "steps": stats.steps,
+        "lag_max_ms": round(stats.lag_max_s * 1e3, 1),
+    }
+
+
+def zenoh_floor(peers: int, seconds: float, period_s: float, size: int, say: Say) -> dict[str, Any]:
+    """`peers` bare Zenoh peers beating every `period_s` for `seconds`: latency, CPU, RSS."""
+    if peers < 2:
+        raise ValueError("the Zenoh floor needs at least two peers")
+    supervisor = Supervisor(say)
+    hub = endpoint(free_port())
+    with tempfile.TemporaryDirectory(prefix="rolecast-floor-") as tmp:
+        outs = [Path(tmp) / f"peer-{i}.json" for i in range(peers)]
+        try:
+            for i, out in enumerate(outs):
+                net = ["--listen", hub] if i == 0 else ["--listen", ROBOT_LISTEN, "--connect", hub]
+                argv = [sys.executable, "-m", "wire.zenoh_floor", "--index", str(i)]
+                argv += ["--peers", str(peers), *net, "--period", str(period_s)]
+                argv += ["--seconds", str(seconds), "--size", str(size), "--out", str(out)]
+                supervisor.spawn(f"floor peer {i}", argv, nice=ROBOT_NICE)
+            _wait(supervisor, SETTLE_S + seconds + EXIT_GRACE_S)
+        finally:
+            supervisor.teardown()
+        return _figures([json.loads(out.read_text()) for out in outs], seconds)
+
+
+def _wait(supervisor: Supervisor, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while any(c.proc.poll() is None for c in supervisor.children):
+        if time.monotonic() > deadline:
+            raise TeamFailure(f"the Zenoh floor's peers did not end within {timeout_s:.0f} s")
+        time.sleep(0.1)
+    failed = {c.name: c.proc.returncode for c in supervisor.children if c.proc.returncode}
+    if failed:
+        raise TeamFailure(f"the Zenoh floor's peers failed (exit codes {failed})")
+
+
+def _figures(rows: list[dict[str, Any]], seconds: float) -> dict[str, Any]:
+    hist = Histogram()
+    for row in rows:
+        for latency_s in row["latency_s"]:
+            hist.add(latency_s)
+    p50, p99 = hist.percentile_s(0.5), hist.percentile_s(0.99)
+    return {
+        "peers": len(rows),
+        "latency_samples": hist.total,
+        "latency_p50_ms": None if p50 is None else round(p50 * 1e3, 4),
+        "latency_p99_ms": None if p99 is None else round(p99 * 1e3, 4),
+        "cores": round(sum(float(r["cpu_s"]) for r in rows) / seconds, 3),
+        "rss_mb_mean": round(sum(float(r["rss_kb"]) for r in rows) / len(rows) / 1024, 1),
+    }
