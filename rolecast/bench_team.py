@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.process import PROBE_KEY
-from rolecast.bench_floor import pacing_floor, zenoh_floor
+from rolecast.bench_floor import Schedule, pacing_floor, zenoh_floor
 from rolecast.launcher import TeamFailure, TeamOptions, run_team
 from rolecast.team_compose import resolved
 from wire.codec import encode
@@ -71,17 +71,23 @@ def floor(
     team: dict[str, Any], step_wall_s: float, sense_every: int, seconds: float, say: Say
 ) -> dict[str, Any]:
     """The machine without the team, on the team's schedule (``rolecast.bench_floor``)."""
+    schedule = Schedule(step_wall_s, sense_every)
     say(f"bench team: the floor: the pacing loop alone for {seconds:g} s")
-    pacing = pacing_floor(seconds, step_wall_s, sense_every)
+    pacing = pacing_floor(seconds, schedule)
     robots, samples = team["processes"] - 1, team["latency_samples"]
     if robots < 2 or not samples:
         return {"pacing": pacing, "zenoh": None}
     # Each of the robots' heartbeats reaches the robots - 1 others.
     period_s = robots * (robots - 1) * team["wall_s"] / samples
     beat = State(1, 1, 0.0, "Explore", 0, (1.0, 2.0, 0.5), (0.1, 0.2, 0.0), {PROBE_KEY: 1e9})
-    say(f"bench team: the floor: {robots} bare Zenoh peers, a beat every {period_s:.3f} s")
+    say(
+        f"bench team: the floor: {robots} bare Zenoh peers, a beat every {period_s:.3f} s, "
+        f"and the pacing loop beside them, for {seconds:g} s"
+    )
     try:
-        zenoh = zenoh_floor(robots, seconds, period_s, len(encode(beat)), say=lambda _line: None)
+        zenoh = zenoh_floor(
+            robots, seconds, period_s, len(encode(beat)), lambda _line: None, beside=schedule
+        )
     except TeamFailure as exc:  # the team's figures stand without it
         say(f"bench team: the floor: {exc}")
         return {"pacing": pacing, "zenoh": {"error": str(exc)}}
@@ -180,10 +186,14 @@ def _floor_lines(floor: dict[str, Any] | None) -> list[str]:
     if bare is not None and "error" in bare:
         lines.append(f"  floor, bare Zenoh peers: not measured ({bare['error']})")
     elif bare is not None:
-        lines.append(
+        beside = bare["pacing"]
+        lines += [
             f"  floor, {bare['peers']} bare Zenoh peers at the team's heartbeat rate: latency "
             f"p50 {bare['latency_p50_ms']} ms, p99 {bare['latency_p99_ms']} ms over "
             f"{bare['latency_samples']} messages; {bare['cores']:.2f} cores, RSS "
-            f"{bare['rss_mb_mean']} MB per peer"
-        )
+            f"{bare['rss_mb_mean']} MB per peer",
+            f"  floor, the pacing loop beside them: tick overrun rate "
+            f"{beside['overrun_rate']:.2%}, late physics steps {beside['late_steps']} of "
+            f"{beside['steps']}, worst lag {beside['lag_max_ms']} ms",
+        ]
     return lines

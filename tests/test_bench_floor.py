@@ -8,12 +8,12 @@ import os
 
 import pytest
 
-from rolecast.bench_floor import pacing_floor, zenoh_floor
+from rolecast.bench_floor import Schedule, pacing_floor, zenoh_floor
 from rolecast.bench_team import report
 
 
 def test_the_pacing_floor_runs_the_worlds_schedule_and_counts_as_the_world_does() -> None:
-    floor = pacing_floor(1.0, 0.025, 4)
+    floor = pacing_floor(1.0, Schedule(0.025, 4))
     assert (floor["steps"], floor["ticks"]) == (40, 10)
     assert 0 <= floor["late_steps"] <= floor["steps"]
     assert 0.0 <= floor["overrun_rate"] <= 1.0
@@ -23,8 +23,9 @@ def test_the_pacing_floor_runs_the_worlds_schedule_and_counts_as_the_world_does(
 @pytest.mark.timeout(60)
 def test_bare_zenoh_peers_hear_each_others_beats_and_report_latency_cpu_and_memory() -> None:
     peers, seconds, period_s = 3, 2.0, 0.1
-    floor = zenoh_floor(peers, seconds, period_s, 120, say=lambda _line: None)
+    floor = zenoh_floor(peers, seconds, period_s, 120, lambda _line: None, beside=Schedule(0.05, 2))
     assert floor["peers"] == peers
+    assert (floor["pacing"]["steps"], floor["pacing"]["ticks"]) == (40, 20)
     expected = peers * (peers - 1) * round(seconds / period_s)  # each beat to the others
     # DROP congestion control may lose a beat to a full queue; on an idle loopback, hardly.
     assert 0.9 * expected <= floor["latency_samples"] <= expected
@@ -35,7 +36,7 @@ def test_bare_zenoh_peers_hear_each_others_beats_and_report_latency_cpu_and_memo
 
 def test_the_floor_needs_two_peers() -> None:
     with pytest.raises(ValueError, match="at least two peers"):
-        zenoh_floor(1, 1.0, 0.1, 64, say=print)
+        zenoh_floor(1, 1.0, 0.1, 64, print)
 
 
 def test_the_report_puts_the_floor_under_the_teams_figures() -> None:
@@ -68,6 +69,7 @@ def test_the_report_puts_the_floor_under_the_teams_figures() -> None:
     }
     pacing = {"overrun_rate": 0.015, "late_steps": 9, "steps": 800, "lag_max_ms": 120.0}
     bare = {
+        "pacing": {**pacing, "overrun_rate": 0.03},
         "peers": 2,
         "latency_samples": 80,
         "latency_p50_ms": 1.2,
@@ -78,6 +80,7 @@ def test_the_report_puts_the_floor_under_the_teams_figures() -> None:
     text = report({**team, "floor": {"pacing": pacing, "zenoh": bare}})
     assert "pacing loop alone on this machine: tick overrun rate 1.50%" in text
     assert "2 bare Zenoh peers at the team's heartbeat rate: latency p50 1.2 ms" in text
+    assert "pacing loop beside them: tick overrun rate 3.00%" in text
     assert "floor" not in report(team)
     failed = report({**team, "floor": {"pacing": pacing, "zenoh": {"error": "peers failed"}}})
     assert "floor, bare Zenoh peers: not measured (peers failed)" in failed

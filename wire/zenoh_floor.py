@@ -2,12 +2,13 @@
 
 ``python -m wire.zenoh_floor --index I --peers N --connect E ... --out FILE`` joins a mesh of
 N such peers with the team's own Zenoh configuration (``make_config``: explicit endpoints on
-127.0.0.1, no multicast scouting, gossip on), publishes a payload of ``--size`` bytes every
-``--period`` seconds of wall time at its own phase (peer I at I/N of the period) with the
-periodic lane's settings (congestion control DROP, priority DATA), and stamps every peer's
-payload on arrival in Zenoh's subscriber callback, as the robot shell's latency probe does.
-No codec, no inbox, no event loop, no role engine: the floor under the team's figures. It
-writes its one-way latencies (seconds) and its CPU and memory as JSON to FILE.
+127.0.0.1, no multicast scouting, gossip on). From the wall time ``--start`` (the mesh forms
+before it) it publishes a payload of ``--size`` bytes every ``--period`` seconds of wall time
+at its own phase (peer I at I/N of the period) with the periodic lane's settings (congestion
+control DROP, priority DATA), and stamps every peer's payload on arrival in Zenoh's subscriber
+callback, as the robot shell's latency probe does. No codec, no inbox, no event loop, no role
+engine: the floor under the team's figures. It writes its one-way latencies (seconds) and its
+CPU and memory as JSON to FILE.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from wire.zenoh_bus import ZenohSettings, make_config
 
 KEY = "rc/floor/beat/"
 STAMP = struct.Struct("<d")
-SETTLE_S = 3.0  # after opening, for the mesh to form before the first beat
 
 
 def run(args: argparse.Namespace) -> None:
@@ -50,9 +50,9 @@ def run(args: argparse.Namespace) -> None:
     publisher = session.declare_publisher(
         mine, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA
     )
-    time.sleep(SETTLE_S)
+    time.sleep(max(0.0, args.start - time.time()))  # the mesh forms meanwhile
     cpu0_s, wall0_s = time.process_time(), time.monotonic()
-    start_s = time.monotonic() + args.period * args.index / args.peers
+    start_s = wall0_s + args.period * args.index / args.peers
     padding = b"\0" * max(0, args.size - STAMP.size)
     beat = 0
     while (due_s := start_s + beat * args.period) < wall0_s + args.seconds:
@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--listen", action="append", default=[])
     parser.add_argument("--connect", action="append", default=[])
     parser.add_argument("--period", type=float, required=True, help="wall s between beats")
+    parser.add_argument("--start", type=float, required=True, help="wall clock (epoch s)")
     parser.add_argument("--seconds", type=float, required=True, help="wall s of beating")
     parser.add_argument("--size", type=int, default=64, help="payload bytes")
     parser.add_argument("--out", required=True)
