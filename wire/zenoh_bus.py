@@ -2,9 +2,10 @@
 
 Theory of operation
 -------------------
-This is the only module in the project that imports ``zenoh``. Everything else sees a
-``wire.bus.Bus``: ``publish(key, msg)`` and ``subscribe(key_expr, handler)``, with messages
-from ``wire.messages`` / ``wire.body`` and keys from ``wire.bus``.
+This is the only module of the running project that imports ``zenoh`` (the other,
+``wire.zenoh_floor``, is a bare peer the team benchmark measures the middleware with).
+Everything else sees a ``wire.bus.Bus``: ``publish(key, msg)`` and ``subscribe(key_expr,
+handler)``, with messages from ``wire.messages`` / ``wire.body`` and keys from ``wire.bus``.
 
 **Threads.** Zenoh delivers samples on its own threads and hands each to a Python thread of
 the subscriber's (its default; run on Zenoh's own thread instead, a callback would stall
