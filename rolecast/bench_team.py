@@ -7,12 +7,13 @@ measures itself over the run (CPU seconds from ``time.process_time``, which coun
 threads too, and RSS and PSS from /proc) and reports it with its final counters; robots stamp
 their state broadcasts with the wall clock and histogram the latency of every one they receive
 (``agent.latency``), so the figures are the team's own, not a side channel's. The targets are
-the issue's.
+the project's.
 
-With ``floor`` the benchmark then measures the machine without the team
+Then, unless ``floor_s`` is None, the benchmark measures the machine without the team
 (``rolecast.bench_floor``): the world's pacing loop alone, and bare Zenoh peers beating at the
-team's measured heartbeat rate with its heartbeat's size. A figure the team misses while the
-floor misses it too is the machine's, not the team's.
+team's measured heartbeat rate with its heartbeat's size, and the pacing loop again beside
+them. A figure the team misses while the floor misses it too is the machine's, not the
+team's.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ TARGETS = {
 def measure(
     scenario: Path | None,
     seconds: float,
-    say: Callable[[str], None],
+    say: Say,
     *,
     floor_s: float | None = 20.0,
 ) -> dict[str, Any]:
