@@ -106,11 +106,8 @@ def zenoh_floor(
 
 
 def _wait(supervisor: Supervisor, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while any(c.proc.poll() is None for c in supervisor.children):
-        if time.monotonic() > deadline:
-            raise TeamFailure(f"the Zenoh floor's peers did not end within {timeout_s:.0f} s")
-        time.sleep(0.1)
+    if not supervisor.wait_ended(supervisor.children, timeout_s):
+        raise TeamFailure(f"the Zenoh floor's peers did not end within {timeout_s:.0f} s")
     failed = {c.name: c.proc.returncode for c in supervisor.children if c.proc.returncode}
     if failed:
         raise TeamFailure(f"the Zenoh floor's peers failed (exit codes {failed})")

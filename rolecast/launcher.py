@@ -151,14 +151,22 @@ class Supervisor:
                 found.append(child)
         return found
 
+    @staticmethod
+    def wait_ended(children: list[Child], timeout_s: float) -> bool:
+        """Wait at most timeout_s for every one of children to end; True if they all did."""
+        deadline = time.monotonic() + timeout_s
+        while any(c.proc.poll() is None for c in children):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(POLL_S)
+        return True
+
     def teardown(self) -> None:
         """SIGTERM every group, wait a bounded time, SIGKILL the rest, reap everyone."""
         running = [c for c in self.children if c.proc.poll() is None]
         for child in running:
             _signal_group(child.pid, signal.SIGTERM)
-        deadline = time.monotonic() + self.stop_timeout_s
-        while any(c.proc.poll() is None for c in running) and time.monotonic() < deadline:
-            time.sleep(POLL_S)
+        self.wait_ended(running, self.stop_timeout_s)
         for child in self.children:  # also the groups of children that already exited
             _signal_group(child.pid, signal.SIGKILL)
         for child in self.children:
@@ -317,10 +325,7 @@ class Team:
             raise TeamFailure(f"every robot failed (exit codes {failed})")
 
     def _let_robots_finish(self, timeout_s: float = 5.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        robots = list(self.robots.values())
-        while any(c.proc.poll() is None for c in robots) and time.monotonic() < deadline:
-            time.sleep(POLL_S)
+        Supervisor.wait_ended(list(self.robots.values()), timeout_s)
 
 
 def _team_recording(out: Path | None) -> TeamRecording | None:
