@@ -9,7 +9,9 @@ import pytest
 from agent.automaton import Automaton, AutomatonError, Edge, EdgeKind, Mode, Variable
 from agent.automaton.compose import compose
 from agent.automaton.draw import to_dot, to_mermaid, to_text
-from agent.tasks import REGISTRY, build, relay
+from agent.spec import automaton_of
+from agent.tasks import relay
+from rolecast.tasks.registry import automata
 
 A, R, X, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.EXCHANGE, EdgeKind.SELF
 
@@ -127,10 +129,10 @@ def test_variables_declared_twice_is_an_error() -> None:
 
 
 def test_registry_lists_relay_and_builds_it() -> None:
-    assert "relay" in REGISTRY
-    assert build("relay").exclusive_modes() == ("Lead",)
-    with pytest.raises(KeyError, match="known: "):
-        build("nope")
+    assert automata()["relay"] is relay
+    assert automaton_of("agent.tasks.relay").exclusive_modes() == ("Lead",)
+    with pytest.raises(ImportError):
+        automaton_of("agent.tasks.nope")
 
 
 MERMAID_LINE = re.compile(
@@ -143,7 +145,7 @@ MERMAID_LINE = re.compile(
 
 
 def test_mermaid_is_well_formed() -> None:
-    text = to_mermaid(build("relay"))
+    text = to_mermaid(relay.build())
     lines = text.splitlines()
     assert lines[0] == "stateDiagram-v2"
     bad = [ln for ln in lines if not MERMAID_LINE.match(ln)]
@@ -160,7 +162,7 @@ def test_mermaid_nests_composite_modes() -> None:
 
 
 def test_dot_and_text_name_every_mode_and_edge() -> None:
-    a = build("relay")
+    a = relay.build()
     dot, text = to_dot(a), to_text(a)
     assert dot.startswith('digraph "relay"') and dot.rstrip().endswith("}")
     for name in a.modes:
@@ -198,6 +200,6 @@ def test_product_finds_two_leaders_in_an_unsafe_handover() -> None:
 
 
 def test_to_text_lists_edges_by_priority() -> None:
-    text = to_text(build("relay"))
+    text = to_text(relay.build())
     follow = [ln for ln in text.splitlines() if ln.strip().startswith("Follow ->")]
     assert follow[0].split("p=")[1].split()[0] == "10"

@@ -8,8 +8,8 @@ import os
 
 import pytest
 
-from rolecast.bench_floor import Schedule, pacing_floor, zenoh_floor
-from rolecast.bench_team import report
+from rolecast.perf.floor import Schedule, pacing_floor, zenoh_floor
+from rolecast.perf.team import report
 
 
 def test_the_pacing_floor_runs_the_worlds_schedule_and_counts_as_the_world_does() -> None:

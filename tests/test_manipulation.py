@@ -11,9 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from agent.automaton.draw import to_mermaid
-from agent.tasks import build
-from rolecast.cli import app
-from rolecast.world_run import RunOptions, WorldRun, run_file
+from agent.tasks import manipulation
+from rolecast.cli.app import app
+from rolecast.sim.world_run import RunOptions, WorldRun, run_file
 from tests.test_automaton import MERMAID_LINE
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios" / "manipulation"
@@ -80,7 +80,7 @@ def test_implicit_runs_send_no_role_exchange_messages(loss_p: float) -> None:
 
 
 def test_manipulation_automaton_draws_as_mermaid_with_wait() -> None:
-    text = to_mermaid(build("manipulation"))
+    text = to_mermaid(manipulation.build())
     assert all(MERMAID_LINE.match(line) for line in text.splitlines())
     for mode in ("Dock", "Transport", "Lead", "Follow", "Wait"):
         assert f"{mode} : {mode}" in text or f"state {mode} {{" in text

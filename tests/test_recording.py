@@ -19,10 +19,17 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from agent.engine import StepResult
-from rolecast.bench import Bench
-from rolecast.cli import app
-from rolecast.recording import APPLICATION_ID, Recorder, Sinks, merge, rerun_binary, scene_of
-from rolecast.world_run import RunOptions, run
+from rolecast.cli.app import app
+from rolecast.recording.recorder import (
+    APPLICATION_ID,
+    Recorder,
+    Sinks,
+    merge,
+    rerun_binary,
+    scene_of,
+)
+from rolecast.sim.lockstep import Bench
+from rolecast.sim.world_run import RunOptions, run
 from scenarios import load_scenario
 from wire.body import Observation
 from world.snapshot import Snapshot
@@ -66,8 +73,8 @@ def _ticks(summary: Mapping[str, object]) -> int:
 
 RUN_WITHOUT_RECORDING = f"""
 import sys
-import rolecast.recording
-from rolecast.cli import app
+import rolecast.recording.recorder
+from rolecast.cli.app import app
 from typer.testing import CliRunner
 out = CliRunner().invoke(app, ["run", {str(COMM)!r}, "--json"])
 print(out.exit_code, "rerun" in sys.modules)
@@ -223,8 +230,8 @@ def test_merge_joins_per_process_recordings_into_one_run_with_every_robot(
 SIGTERM_SCRIPT = """
 import sys, time
 from pathlib import Path
-from rolecast.recording import Sinks, recording
-from rolecast.world_run import RunOptions, run
+from rolecast.recording.recorder import Sinks, recording
+from rolecast.sim.world_run import RunOptions, run
 from scenarios import load_scenario
 
 sc = load_scenario(Path(sys.argv[1]))

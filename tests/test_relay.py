@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from rolecast.cli import app
-from rolecast.relay_run import RelayConfig, run
-from rolecast.trace import exclusive_overlaps
+from rolecast.cli.app import app
+from rolecast.sim.relay_run import RelayConfig, run
+from rolecast.sim.trace import exclusive_overlaps
 
 FAULTS = st.builds(
     RelayConfig,

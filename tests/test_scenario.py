@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from rolecast.cli import app
+from rolecast.cli.app import app
 from scenarios import (
     ScenarioError,
     dump_scenario,

@@ -1,7 +1,7 @@
 """Cooperative search and transportation (paper §6) in bench mode, on real physics.
 
 Every run made here goes through `run`, which checks the task's safety properties on the
-run's trace (`rolecast.search_binding.check_safety`) before handing the run to a test.
+run's trace (`rolecast.tasks.search.check_safety`) before handing the run to a test.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from typer.testing import CliRunner
 
 from agent.automaton.draw import to_mermaid
 from agent.automaton.model import EdgeKind
-from agent.tasks import REGISTRY, build
-from rolecast.bindings import BINDINGS
-from rolecast.cli import app
-from rolecast.plots import wilson95
-from rolecast.search_binding import SearchBinding, SearchLog, check_safety
-from rolecast.world_run import RunOptions, WorldRun, run_file
+from agent.tasks import search
+from rolecast.cli.app import app
+from rolecast.experiments.plots import wilson95
+from rolecast.sim.world_run import RunOptions, WorldRun, run_file
+from rolecast.tasks.registry import TASKS
+from rolecast.tasks.search import SearchBinding, SearchLog, check_safety
 from tests.test_automaton import MERMAID_LINE
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios" / "search"
@@ -39,7 +39,7 @@ def repro(path: Path, seed: int, tau: float, loss_p: float) -> str:
 def run(path: Path, seed: int, tau: float = 0.0, loss_p: float = 0.0) -> WorldRun:
     """A seeded run, checked for safety from its trace."""
     result = run_file(path, RunOptions(seed=seed, tau=tau, loss_p=loss_p))
-    binding = BINDINGS["search"]
+    binding = TASKS["search"]
     assert isinstance(binding, SearchBinding)
     problems = check_safety(binding.log_of(result.world))
     assert problems == [], f"{problems}; reproduce with: {repro(path, seed, tau, loss_p)}"
@@ -157,8 +157,8 @@ def test_reallocations_fall_as_tau_rises() -> None:
 
 
 def test_search_automaton_has_the_five_roles_and_the_papers_reallocations() -> None:
-    a = build("search")
-    assert "search" in REGISTRY
+    a = search.build()
+    assert TASKS["search"].automaton is search
     for mode in ("Explore", "AttachLead", "Attach", "Approach", "Transport"):
         assert mode in a.modes
     realloc = {(e.source, a.leaf_of(e.target)) for e in a.edges if e.kind is EdgeKind.REALLOCATION}
@@ -174,7 +174,7 @@ def test_search_automaton_has_the_five_roles_and_the_papers_reallocations() -> N
 
 
 def test_utility_is_normalised_and_zero_exploring() -> None:
-    from agent.tasks.search_flows import utility
+    from agent.tasks.search.flows import utility
 
     engine = SearchBinding().engines(_small_resolved(), RunOptions())[1]
     view = engine._view  # a view with this run's parameters

@@ -1,6 +1,6 @@
 """Search and transport with a lost peer (team mode's ``peer_lost``), in bench mode.
 
-Bench-level cases kill a robot with `rolecast.world_run.run`'s ``kill``: the robot stops being
+Bench-level cases kill a robot with `rolecast.sim.world_run.run`'s ``kill``: the robot stops being
 stepped, its body stops, lets go and leaves the collisions, and every survivor is told at once
 (``peer_lost`` injected, the peer forgotten), as team mode's failure detector tells it. Each
 case picks its victim and the time from the same seed's run without a kill (runs are
@@ -18,11 +18,11 @@ from pathlib import Path
 import pytest
 
 from agent.engine import RoleEngine
-from agent.tasks import build
-from rolecast.bench import Bench
-from rolecast.bindings import BINDINGS
-from rolecast.search_binding import SearchBinding, SearchLog, check_safety
-from rolecast.world_run import RunOptions, WorldRun, run
+from agent.tasks import search
+from rolecast.sim.lockstep import Bench
+from rolecast.sim.world_run import RunOptions, WorldRun, run
+from rolecast.tasks.registry import TASKS
+from rolecast.tasks.search import SearchBinding, SearchLog, check_safety
 from scenarios import load_scenario
 from wire.body import NO_OBJECT, ObjectSeen, Observation
 from wire.messages import Event, PeerMessage
@@ -36,7 +36,7 @@ Role = tuple[str, int, int]
 
 
 def _binding() -> SearchBinding:
-    binding = BINDINGS["search"]
+    binding = TASKS["search"]
     assert isinstance(binding, SearchBinding)
     return binding
 
@@ -298,7 +298,7 @@ def _params() -> Mapping[str, object]:
 
 def engine(robot: int, mode: str = "Explore", **init: object) -> RoleEngine:
     return RoleEngine(
-        build("search"),
+        search.build(),
         robot,
         TEAM,
         _params(),

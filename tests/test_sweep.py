@@ -10,10 +10,10 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from rolecast.cli import app
-from rolecast.cli_sweep import deadlocks_by_detector
-from rolecast.plots import mean_ci95
-from rolecast.sweep import ROW_FIELDS, Job, parse_range, pending, run_job, run_sweep
+from rolecast.cli.app import app
+from rolecast.cli.sweep import deadlocks_by_detector
+from rolecast.experiments.plots import mean_ci95
+from rolecast.experiments.sweep import ROW_FIELDS, Job, parse_range, pending, run_job, run_sweep
 
 COMM = Path(__file__).resolve().parents[1] / "scenarios" / "manipulation" / "comm-failure.toml"
 

@@ -25,9 +25,9 @@ import pytest
 import pytest_asyncio
 
 from agent.liveness import heartbeat_deadline_s
-from rolecast.launcher import Supervisor, Team, TeamOptions, endpoint, run_team
-from rolecast.team_compose import resolved
-from rolecast.world_run import RunOptions, run_file
+from rolecast.sim.world_run import RunOptions, run_file
+from rolecast.team.compose import resolved
+from rolecast.team.launcher import Supervisor, Team, TeamOptions, endpoint, run_team
 from wire.bus import state_key
 from wire.messages import Event, State
 from wire.team import REPORT_PEER_LOST, trace_key
@@ -317,7 +317,7 @@ def test_the_launcher_leaves_no_process_behind(fault: str) -> None:
 
 def test_a_robot_runs_below_the_world_also_in_its_own_scheduling_group() -> None:
     # A child has a session of its own; with autogroup scheduling its nice value alone would not
-    # rank it below the world (see rolecast.launcher._lower_priority).
+    # rank it below the world (see rolecast.team.launcher._lower_priority).
     supervisor = Supervisor(quiet)
     child = supervisor.spawn("sleeper", [sys.executable, "-c", "import time; time.sleep(30)"], 7)
     try:

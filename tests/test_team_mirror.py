@@ -21,16 +21,17 @@ import pytest
 from agent.automaton.model import AutomatonError
 from agent.engine import RoleEngine, StepResult
 from agent.process import RobotConfig, RobotProcess
-from agent.tasks.search import COMMITTED
-from agent.tasks.search_flows import APPROACH, ATTACH, CLAIM, EXPLORE, LEAD, OBJECT_ROLES
+from agent.tasks.search.automaton import COMMITTED
+from agent.tasks.search.flows import APPROACH, ATTACH, CLAIM, EXPLORE, LEAD, OBJECT_ROLES
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
-from rolecast import team_compose
-from rolecast.bindings import BINDINGS, RunOptions
-from rolecast.launcher import Supervisor, endpoint, rolecast_argv
-from rolecast.search_binding import SearchBinding, _waits, check_safety
-from rolecast.seeds import child_seed
-from rolecast.team_summary import Collector
+from rolecast.sim.seeds import child_seed
+from rolecast.tasks.base import RunOptions
+from rolecast.tasks.registry import TASKS
+from rolecast.tasks.search import SearchBinding, _waits, check_safety
+from rolecast.team import compose as team_compose
+from rolecast.team.launcher import Supervisor, endpoint, rolecast_argv
+from rolecast.team.summary import Collector
 from scenarios import load_scenario
 from wire.body import NO_OBJECT
 from wire.bus import cmd_key
@@ -228,7 +229,7 @@ def test_a_team_mode_search_run_sees_the_robots_live_task_state(
     scenario = short_scene(scene_dir)
     ids = team_compose.team_ids(scenario, 1)
     assert len(ids) == 6
-    binding = BINDINGS["search"]
+    binding = TASKS["search"]
     assert isinstance(binding, SearchBinding)
     built: dict[str, Any] = {}
     attach = binding.attach

@@ -20,11 +20,11 @@ from pathlib import Path
 import pytest
 from rerun.chunk import RrdReader
 
-from rolecast.launcher import Team, TeamOptions, run_team
-from rolecast.recording import APPLICATION_ID
-from rolecast.recording_tools import RecordingError
-from rolecast.team_compose import resolved
-from rolecast.team_recording import TeamRecording
+from rolecast.recording.recorder import APPLICATION_ID
+from rolecast.recording.team import TeamRecording
+from rolecast.recording.tools import RecordingError
+from rolecast.team.compose import resolved
+from rolecast.team.launcher import Team, TeamOptions, run_team
 from tests.test_recording import read_entities
 
 REPO = Path(__file__).resolve().parents[1]
@@ -103,7 +103,7 @@ def test_parts_are_kept_with_one_warning_when_the_merge_fails(
     def failing(paths: object, out: Path) -> Path:
         raise RecordingError("rerun rrd merge failed: no space left")
 
-    monkeypatch.setattr("rolecast.team_recording.merge", failing)
+    monkeypatch.setattr("rolecast.recording.team.merge", failing)
     rec = TeamRecording(tmp_path / "team.rrd", "run-1")
     rec.prepare([1, 2])
     for part in rec.parts([1, 2]):
@@ -149,7 +149,7 @@ def end(proc: subprocess.Popen[str], err: str) -> str:
 
 def test_robot_processes_import_rerun_only_when_recording_is_asked(tmp_path: Path) -> None:
     plain, err = rerun_imports()
-    assert plain["rolecast.cli_team"] == 4, "the launcher's, the world's and both robots' imports"
+    assert plain["rolecast.cli.team"] == 4, "the launcher's, the world's and both robots' imports"
     assert not [m for m in plain if m.split(".")[0].startswith("rerun")], err[-2000:]
     recorded, err = rerun_imports("--record", str(tmp_path / "r.rrd"))
     assert recorded["rerun"] == 3, "the world and both robots, not the launcher"

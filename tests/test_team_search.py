@@ -22,9 +22,9 @@ from typing import Any
 import pytest
 import pytest_asyncio
 
-from agent.tasks.search_flows import COMMITMENTS, LEAD, TRANSPORT
-from rolecast.launcher import Team, TeamOptions
-from rolecast.team_compose import resolved
+from agent.tasks.search.flows import COMMITMENTS, LEAD, TRANSPORT
+from rolecast.team.compose import resolved
+from rolecast.team.launcher import Team, TeamOptions
 from tests.test_team import until
 from wire.messages import Event
 from wire.team import REPORT_PEER_LOST, REPORT_STATE, decode_state, trace_key

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from rolecast.relay_run import RelayConfig
-from rolecast.relay_run import run as run_relay
-from rolecast.world_run import RunOptions, run_file
+from rolecast.sim.relay_run import RelayConfig
+from rolecast.sim.relay_run import run as run_relay
+from rolecast.sim.world_run import RunOptions, run_file
 
 ROOT = Path(__file__).resolve().parents[1]
 HASHES: dict[str, list[list[object]]] = json.loads(

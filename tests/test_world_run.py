@@ -10,9 +10,9 @@ import pytest
 
 from agent.automaton import Actuation, Automaton, Edge, EdgeKind, Mode, View, timer
 from agent.engine import RoleEngine
-from rolecast import bindings
-from rolecast.bindings import RunOptions
-from rolecast.world_run import run, run_file
+from rolecast.sim.world_run import run, run_file
+from rolecast.tasks import registry
+from rolecast.tasks.base import RunOptions
 from scenarios import load_scenario
 from wire.body import Observation
 from world.sim import WorldSim
@@ -59,7 +59,7 @@ class DriveBinding:
 
 @pytest.fixture
 def drive_task(monkeypatch: pytest.MonkeyPatch) -> Any:
-    monkeypatch.setitem(bindings.BINDINGS, "drive", DriveBinding())
+    monkeypatch.setitem(registry.TASKS, "drive", DriveBinding())
     sc = load_scenario(DEMO)
     return sc.model_copy(update={"task": sc.task.model_copy(update={"kind": "drive"})})
 

@@ -214,7 +214,7 @@ def test_bench_world_prints_its_figures_as_json() -> None:
 
     from typer.testing import CliRunner
 
-    from rolecast.cli import app
+    from rolecast.cli.app import app
 
     result = CliRunner().invoke(app, ["bench", "world", "--json", "--seconds", "1"])
     assert result.exit_code == 0, result.stderr

@@ -6,7 +6,7 @@ Theory of operation
 (``rc/<team>/alive/world``) and waits until every expected robot has declared its ready token
 (bounded by ``start_timeout_wall_s``). Sim time starts then, so no robot misses tick 0.
 
-*Ticks.* As in bench mode (``rolecast.world_run``): the observations of sensing tick k are
+*Ticks.* As in bench mode (``rolecast.sim.world_run``): the observations of sensing tick k are
 published, the ``on_tick`` hook runs (the task's bookkeeping and, if asked, a recording's
 frame: the composition root supplies it), and the commands the robots send in answer act
 from the next physics step. Physics steps are paced on absolute deadlines (``world.pacing``):

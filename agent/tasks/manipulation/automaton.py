@@ -1,0 +1,622 @@
+"""Cooperative manipulation (paper §5): Dock, Transport = Lead | Follow | Accept, Wait, Done.
+
+Theory of operation
+-------------------
+*Docking.* Each robot approaches its grasp point (together, or in turn by id) and grasps the
+box; it then announces ``docked`` (reliably, to everyone) with its distance to the goal. Once a
+robot knows every teammate docked, the one closest to the goal (lowest id on a tie) is
+allocated Lead of term 1 and the others Follow: every robot decides from the same messages, so
+they agree.
+
+*Exchange (explicit communication).* Lead is exclusive and carries a term. The leader leaves
+Lead for Wait *before* it offers term t+1 (reliably) to one robot or to all; each receiver
+answers ``accept`` or ``pass``; the leader confirms the first accept (and declines any later
+one), or returns to Lead when every receiver passed (it confirmed nobody, so it is still the
+only holder). A robot leads only on the confirm of the term it accepted. Offers are made for
+three reasons:
+
+* ``request`` — a follower senses an obstacle on its own path outside the leader's sensing and
+  requests the lead; the leader offers it to the requester, which avoids the obstacle and then
+* ``return`` — hands the lead back to the robot it took it from;
+* ``resign`` — a unicycle leader whose plan needs a turn tighter than its turning radius offers
+  the lead to all; the robot furthest back (the same for everyone) accepts, backs the
+  formation up for ``backup_s``, then returns the lead.
+
+*Implicit communication.* No exchange message at all: the resigning leader enters Wait and
+moves backwards for ``back_s``; a follower whose arm feels the box pushed back takes the lead
+(backing up if the other resigned, else resuming towards the goal). A robot that just gave the
+lead ignores its arm for ``implicit_cooldown_s``, longer than the backup, so the lead passes
+one way at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from agent.automaton.model import (
+    Automaton,
+    Edge,
+    EdgeKind,
+    Effect,
+    Mode,
+    Outgoing,
+    Value,
+    Variable,
+    VarKind,
+    View,
+    timer,
+)
+from agent.tasks.manipulation import failover as manip_failover
+from agent.tasks.manipulation import flows as f
+from wire.messages import BROADCAST, Scalar
+
+NAME = "manipulation"
+A, R, X, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.EXCHANGE, EdgeKind.SELF
+EXCHANGE_MESSAGES = ("request", "offer", "accept", "pass", "confirm", "decline")
+
+
+def _i(view: View, name: str) -> int:
+    value = view.vars[name]
+    assert isinstance(value, int)
+    return value
+
+
+def _msg_term(view: View) -> int:
+    assert view.msg is not None
+    return view.msg.term
+
+
+def _sender(view: View) -> int:
+    assert view.msg is not None
+    return view.msg.sender
+
+
+def _explicit(view: View) -> bool:
+    return bool(f.p(view, "comm") != "implicit")
+
+
+def _reply(name: str, term_of: str = "msg") -> Any:
+    def send(view: View) -> list[Outgoing]:
+        term = _msg_term(view) if term_of == "msg" else _i(view, term_of)
+        return [Outgoing(name, _sender(view), term, reliable=True)]
+
+    return send
+
+
+# -- docking -----------------------------------------------------------------------------------
+
+
+def _distance_to_goal(view: View) -> float:
+    x, y = f.p(view, "dock_xy")[view.robot]
+    gx, gy = f.goal_center(view)
+    return math.hypot(gx - x, gy - y)
+
+
+def _announce_docked(view: View) -> list[Outgoing]:
+    return [Outgoing("docked", BROADCAST, data={"d": _distance_to_goal(view)}, reliable=True)]
+
+
+def _count_docked(view: View) -> Mapping[str, Value]:
+    assert view.msg is not None
+    d = float(view.msg.data.get("d", math.inf))
+    lower = _i(view, "docked_lower") + (1 if view.msg.sender < view.robot else 0)
+    assign: dict[str, Value] = {"n_docked": _i(view, "n_docked") + 1, "docked_lower": lower}
+    assign.update(_better(view, view.msg.sender, d))
+    return assign
+
+
+def _better(view: View, robot: int, d: float) -> dict[str, Value]:
+    best, best_d = _i(view, "best"), view.vars["best_d"]
+    assert isinstance(best_d, float)
+    if best < 0 or (d, robot) < (best_d, best):
+        return {"best": robot, "best_d": d}
+    return {}
+
+
+def _self_docked(view: View) -> Mapping[str, Value]:
+    return _better(view, view.robot, _distance_to_goal(view))
+
+
+def _all_docked(view: View) -> bool:
+    return _i(view, "n_docked") >= len(f.p(view, "team")) - 1
+
+
+def _elected(view: View) -> bool:
+    return _all_docked(view) and f.holding(view) and _i(view, "best") == view.robot
+
+
+def _not_elected(view: View) -> bool:
+    return _all_docked(view) and f.holding(view) and _i(view, "best") != view.robot
+
+
+# -- lead side of an exchange ------------------------------------------------------------------
+
+
+def _offer(reason: str, to: str) -> Any:
+    def send(view: View) -> list[Outgoing]:
+        if not _explicit(view):
+            return []
+        term = _i(view, "term") + 1
+        theta = f.obs_of(view).pose[2]
+        data: dict[str, Scalar] = {"reason": reason, "hx": math.cos(theta), "hy": math.sin(theta)}
+        dest = _sender(view) if to == "sender" else _i(view, "prev") if to == "prev" else BROADCAST
+        return [Outgoing("offer", dest, term, data, reliable=True)]
+
+    return send
+
+
+def _offered_to(count: str) -> Any:
+    def reset(view: View) -> Mapping[str, Value]:
+        n = len(f.p(view, "team")) - 1 if count == "all" else 1
+        return {"offered": _i(view, "term") + 1, "n_offer": n, "n_pass": 0}
+
+    return reset
+
+
+def _request_for_my_term(view: View) -> bool:
+    return _msg_term(view) == _i(view, "term")
+
+
+def _stale_request(view: View) -> bool:
+    return not _request_for_my_term(view)
+
+
+def _return_due(view: View) -> bool:
+    lead_s = view.vars["lead_s"]
+    assert isinstance(lead_s, float)
+    if (_explicit(view) and _i(view, "prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
+        return False
+    if view.vars["reason"] == "backup":
+        return lead_s >= float(f.p(view, "backup_s"))
+    return view.vars["reason"] == "request" and f.obstacle_passed(view)
+
+
+def _must_resign(view: View) -> bool:
+    since = view.vars["since_return_s"]
+    assert isinstance(since, float)
+    cooldown = since >= float(f.p(view, "resign_cooldown_s"))
+    return cooldown and view.vars["reason"] != "backup" and f.cannot_turn_in_time(view)
+
+
+def _resigning(view: View) -> Mapping[str, Value]:
+    return {**_offered_to("all")(view), **_gave_up(view)}
+
+
+def _returning(view: View) -> Mapping[str, Value]:
+    return {**_offered_to("one")(view), **_gave_up(view)}
+
+
+def _gave_up(view: View) -> dict[str, Value]:
+    return {"resigned": True, "saw_lead": False, "resigned_at_s": view.now_s}
+
+
+def _sees_takeover(view: View) -> bool:
+    """Since I gave the lead away, a peer has said it leads (or waits, after leading)."""
+    if not view.vars["resigned"] or view.vars["saw_lead"]:
+        return False
+    since = view.vars["resigned_at_s"]
+    assert isinstance(since, float)
+    return any(s.role in ("Lead", "Wait") and s.t_s > since for s in view.peers.values())
+
+
+def _saw_takeover(view: View) -> Mapping[str, Value]:
+    return {"saw_lead": True}
+
+
+def _accept_matches(view: View) -> bool:
+    return _msg_term(view) == _i(view, "offered")
+
+
+def _take_accepted(view: View) -> Mapping[str, Value]:
+    return {"term": _msg_term(view)}
+
+
+def _count_pass(view: View) -> Mapping[str, Value]:
+    return {"n_pass": _i(view, "n_pass") + 1}
+
+
+def _last_pass(view: View) -> bool:
+    return _accept_matches(view) and _i(view, "n_pass") + 1 >= _i(view, "n_offer")
+
+
+def _not_last_pass(view: View) -> bool:
+    return _accept_matches(view) and not _last_pass(view)
+
+
+def _implicit_wait_over(view: View) -> bool:
+    wait_s = view.vars["wait_s"]
+    assert isinstance(wait_s, float)
+    period = f.p(view, "back_s") if view.vars["resigned"] else f.p(view, "return_back_s")
+    return not _explicit(view) and wait_s >= float(period)
+
+
+def _implicit_gave(view: View) -> Mapping[str, Value]:
+    return {"term": _i(view, "term") + 1}
+
+
+# -- follow side of an exchange ----------------------------------------------------------------
+
+
+def _newer_offer(view: View) -> bool:
+    return _msg_term(view) > _i(view, "term")
+
+
+def _eligible(view: View) -> bool:
+    assert view.msg is not None
+    if view.msg.data.get("reason") != "resign":
+        return True
+    hx, hy = float(view.msg.data.get("hx", 1.0)), float(view.msg.data.get("hy", 0.0))
+    return f.best_placed_for_backup(view, view.msg.sender, hx, hy) == view.robot
+
+
+def _accept_offer(view: View) -> bool:
+    return _newer_offer(view) and _eligible(view)
+
+
+def _pass_offer(view: View) -> bool:
+    return _newer_offer(view) and not _eligible(view)
+
+
+def _stale(view: View) -> bool:
+    return _msg_term(view) <= _i(view, "term")
+
+
+def _pending(view: View) -> Mapping[str, Value]:
+    assert view.msg is not None
+    reason = str(view.msg.data.get("reason", "return"))
+    return {"offered": _msg_term(view), "offer_reason": reason}
+
+
+def _confirmed(view: View) -> bool:
+    return _msg_term(view) == _i(view, "offered")
+
+
+LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
+
+
+def _take_lead(view: View) -> Mapping[str, Value]:
+    reason = LEAD_REASON.get(str(view.vars["offer_reason"]), "goal")
+    assign: dict[str, Value] = {"term": _i(view, "offered"), "prev": _sender(view)}
+    if view.vars["offer_reason"] == "return":
+        assign.update(since_return_s=0.0, resigned=False)
+    return {**assign, "reason": reason}
+
+
+def _want_request(view: View) -> bool:
+    req_s = view.vars["req_s"]
+    assert isinstance(req_s, float)
+    return (
+        _explicit(view)
+        and req_s >= float(f.p(view, "request_period_s"))
+        and f.sees_unknown_obstacle(view)
+    )
+
+
+def _requested(view: View) -> Mapping[str, Value]:
+    point = f.unknown_obstacle(view)
+    assert point is not None
+    return {"req_s": 0.0, "avoid_x": point[0], "avoid_y": point[1]}
+
+
+def _request(view: View) -> list[Outgoing]:
+    leader = f.leader_state(view)
+    assert leader is not None
+    return [Outgoing("request", leader.sender, leader.term, reliable=True)]
+
+
+def _late_accept(view: View) -> bool:
+    return _msg_term(view) == _i(view, "offered")
+
+
+def _implicit_take(view: View) -> bool:
+    follow_s = view.vars["follow_s"]
+    assert isinstance(follow_s, float)
+    cooldown = float(f.p(view, "implicit_cooldown_s")) if view.vars["resigned"] else 0.0
+    stall_s = view.vars["stall_s"]
+    assert isinstance(stall_s, float)
+    felt = stall_s >= float(f.p(view, "stall_s"))
+    # A robot that gave the lead away takes it back only after it has heard another robot
+    # lead (or wait, which only a leader enters) since, and then heard it stop: so two robots
+    # never both take over from one resignation.
+    handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"])
+    quiet = not f.anyone_leading(view)
+    return not _explicit(view) and follow_s >= cooldown and felt and quiet and handed_over
+
+
+def _implicit_took(view: View) -> Mapping[str, Value]:
+    term = max(_i(view, "term"), _peer_term(view)) + 1
+    if view.cmd[0] < 0.0:  # I was backing up with the leader: it hands the lead back
+        return {
+            "term": term,
+            "reason": "goal",
+            "resigned": False,
+            "since_return_s": 0.0,
+        }
+    return {"term": term, "reason": "backup", "resigned": False}
+
+
+def _peer_term(view: View) -> int:
+    return max((s.term for s in view.peers.values()), default=0)
+
+
+def _restart(name: str) -> Any:
+    def action(view: View) -> Effect:
+        return Effect({name: 0.0})
+
+    return action
+
+
+def _ignore(view: View) -> bool:
+    return True
+
+
+def build() -> Automaton:
+    """The manipulation automaton: paper Figure 4 plus Wait (and Accept, Done)."""
+    modes = [
+        Mode("Dock", flow=f.dock_flow, doc="approach the grasp point and grasp (paper §5.1)"),
+        Mode("Docked", flow=f.hold_flow, doc="holding; waiting for every teammate to dock"),
+        Mode("Transport", initial="Follow", doc="carry the box: Lead | Follow"),
+        Mode(
+            "Lead",
+            parent="Transport",
+            flow=f.lead_flow,
+            exclusive=True,
+            on_entry=_restart("lead_s"),
+            doc="plan the path and drive; broadcast state",
+        ),
+        Mode(
+            "Follow",
+            parent="Transport",
+            flow=f.follow_flow,
+            on_entry=_restart("follow_s"),
+            rates={"stall_s": f.stall_rate},
+            doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback",
+        ),
+        Mode(
+            "Accept",
+            parent="Transport",
+            flow=f.follow_flow,
+            doc="accepted an offered lead; waits for the confirm",
+        ),
+        Mode(
+            "Wait",
+            flow=f.wait_flow,
+            on_entry=_restart("wait_s"),
+            doc="offered or resigned the lead; stopped (explicit) or backing (implicit)",
+        ),
+        Mode("Done", flow=f.hold_flow, terminal=True, doc="the box is in the goal"),
+    ]
+    return Automaton(
+        NAME, modes, _edges(), _variables(), "Dock", __doc__ or "", state_data=state_data
+    )
+
+
+def _edges() -> list[Edge]:
+    docked = ("docked",)
+    return [
+        Edge(
+            "Dock",
+            "Docked",
+            A,
+            1,
+            f.holding,
+            reset=_self_docked,
+            send=_announce_docked,
+            emits=docked,
+            name="grasped",
+        ),
+        Edge("Dock", "Dock", S, 10, receive="docked", reset=_count_docked, name="count_dock"),
+        Edge("Docked", "Docked", S, 10, receive="docked", reset=_count_docked, name="count_docked"),
+        Edge(
+            "Docked",
+            "Lead",
+            A,
+            2,
+            _elected,
+            reset=lambda v: {"term": 1, "reason": "goal"},
+            name="first_leader",
+        ),
+        Edge(
+            "Docked",
+            "Follow",
+            A,
+            1,
+            _not_elected,
+            reset=lambda v: {"term": 1},
+            name="first_follower",
+        ),
+        Edge("Transport", "Done", A, 9, f.box_in_goal, name="delivered"),
+        *_lead_edges(),
+        *_wait_edges(),
+        *_follow_edges(),
+        Edge("Accept", "Lead", X, 3, _confirmed, "confirm", reset=_take_lead, name="confirmed"),
+        Edge("Accept", "Follow", X, 2, _confirmed, "decline", name="declined"),
+        Edge("Accept", "Accept", S, 10, _stale, "offer", name="stale_offer_accept"),
+        *manip_failover.edges(),  # team mode: a new leader when the leader is lost
+    ]
+
+
+def _lead_edges() -> list[Edge]:
+    offer = ("offer",)
+    return [
+        Edge(
+            "Lead",
+            "Wait",
+            X,
+            3,
+            _request_for_my_term,
+            "request",
+            reset=_offered_to("one"),
+            send=_offer("request", "sender"),
+            emits=offer,
+            name="grant_request",
+        ),
+        Edge(
+            "Lead",
+            "Wait",
+            X,
+            2,
+            _return_due,
+            reset=_returning,
+            send=_offer("return", "prev"),
+            emits=offer,
+            name="return_lead",
+        ),
+        Edge(
+            "Lead",
+            "Wait",
+            X,
+            1,
+            _must_resign,
+            reset=_resigning,
+            send=_offer("resign", "all"),
+            emits=offer,
+            name="resign",
+        ),
+        Edge("Lead", "Lead", S, 10, _stale_request, "request", name="stale_request"),
+        Edge(
+            "Lead",
+            "Lead",
+            S,
+            11,
+            _late_accept,
+            "accept",
+            send=_reply("decline"),
+            emits=("decline",),
+            name="decline_late",
+        ),
+        Edge("Lead", "Lead", S, 12, _ignore, "pass", name="late_pass_lead"),
+        Edge("Lead", "Lead", S, 13, _stale, "offer", name="stale_offer_lead"),
+    ]
+
+
+def _wait_edges() -> list[Edge]:
+    return [
+        Edge("Wait", "Done", A, 9, f.box_in_goal, name="delivered_waiting"),
+        Edge(
+            "Wait",
+            "Follow",
+            X,
+            3,
+            _accept_matches,
+            "accept",
+            reset=_take_accepted,
+            send=_reply("confirm"),
+            emits=("confirm",),
+            name="accepted",
+        ),
+        Edge("Wait", "Lead", X, 2, _last_pass, "pass", name="no_taker"),
+        Edge(
+            "Wait", "Follow", X, 1, _implicit_wait_over, reset=_implicit_gave, name="implicit_gave"
+        ),
+        Edge("Wait", "Wait", S, 10, _not_last_pass, "pass", reset=_count_pass, name="passed"),
+        Edge("Wait", "Wait", S, 0, _sees_takeover, reset=_saw_takeover, name="saw_takeover_wait"),
+        Edge("Wait", "Wait", S, 11, _ignore, "request", name="request_while_waiting"),
+        Edge("Wait", "Wait", S, 12, _stale, "offer", name="stale_offer_wait"),
+    ]
+
+
+def _follow_edges() -> list[Edge]:
+    return [
+        Edge(
+            "Follow",
+            "Accept",
+            X,
+            3,
+            _accept_offer,
+            "offer",
+            reset=_pending,
+            send=_reply("accept"),
+            emits=("accept",),
+            name="take_offer",
+        ),
+        Edge("Follow", "Lead", X, 2, _implicit_take, reset=_implicit_took, name="implicit_take"),
+        Edge("Follow", "Follow", S, 0, _sees_takeover, reset=_saw_takeover, name="saw_takeover"),
+        Edge(
+            "Follow",
+            "Follow",
+            S,
+            1,
+            _want_request,
+            reset=_requested,
+            send=_request,
+            emits=("request",),
+            name="request_lead",
+        ),
+        Edge(
+            "Follow",
+            "Follow",
+            S,
+            10,
+            _pass_offer,
+            "offer",
+            send=_reply("pass"),
+            emits=("pass",),
+            name="pass_offer",
+        ),
+        Edge("Follow", "Follow", S, 11, _stale, "offer", name="stale_offer"),
+        Edge(
+            "Follow",
+            "Follow",
+            S,
+            12,
+            _late_accept,
+            "accept",
+            send=_reply("decline"),
+            emits=("decline",),
+            name="decline_late_follow",
+        ),
+        Edge("Follow", "Follow", S, 13, _ignore, "pass", name="late_pass"),
+        Edge("Follow", "Follow", S, 14, _ignore, "request", name="request_to_follower"),
+    ]
+
+
+def _variables() -> list[Variable]:
+    ints = ("term", "offered", "n_offer", "n_pass", "n_docked", "docked_lower")
+    return [
+        *(Variable(name, 0) for name in ints),
+        Variable("best", -1),
+        Variable("prev", -1),
+        Variable("best_d", math.inf),
+        Variable("avoid_x", math.inf),
+        Variable("avoid_y", math.inf),
+        Variable("reason", "goal"),
+        Variable("offer_reason", ""),
+        Variable("resigned", False),
+        Variable("saw_lead", False),
+        Variable("resigned_at_s", 0.0),
+        timer("lead_s"),
+        timer("wait_s"),
+        timer("follow_s"),
+        Variable("stall_s", 0.0, VarKind.CONTINUOUS, 0.0),
+        Variable("req_s", 1e9, VarKind.CONTINUOUS, 1.0),
+        Variable("since_return_s", 1e9, VarKind.CONTINUOUS, 1.0),
+    ]
+
+
+def initial_mode(
+    robot: int, team: Sequence[int], params: Mapping[str, Any]
+) -> tuple[str, Mapping[str, Value]]:
+    """Every robot starts docking; or, with start = "transport", already at its grasp point.
+
+    Starting at the grasp points, every robot knows from the scenario alone who is closest to
+    the goal, so the first leader is agreed without a message.
+    """
+    if params.get("start", "dock") != "transport":
+        return "Dock", {}
+    gx = (params["goal"][0] + params["goal"][2]) / 2
+    gy = (params["goal"][1] + params["goal"][3]) / 2
+    dist = {r: math.hypot(gx - x, gy - y) for r, (x, y) in params["dock_xy"].items()}
+    best = min(team, key=lambda r: (dist[r], r))
+    return "Docked", {"n_docked": len(team) - 1, "best": best, "best_d": dist[best]}
+
+
+def state_data(view: View) -> Mapping[str, Scalar]:
+    """Broadcast with the state: the arm's deflection (the leader's x_a of eqs. 9–11)."""
+    obs = f.obs_of(view) if view.obs is not None else None
+    if obs is None:
+        return {}
+    ux, uy, uw = view.cmd
+    return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw}

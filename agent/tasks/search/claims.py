@@ -1,0 +1,620 @@
+"""Search task, part 1: message helpers, claims on objects, discovery, hearing offers, and
+what every role does when a peer is lost (arbiter failover included).
+
+Guards, resets and sends of `agent.tasks.search` (which explains the protocol), all plain
+functions of a View. Tables that a variable holds (a robot's claims as arbiter, its ignore
+list, the peers it knows are lost) are flat tuples of floats, the only sequence a variable may
+hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from agent.automaton.model import Outgoing, Value, View
+from agent.tasks.search import flows as f
+from agent.tasks.search.flows import (
+    APPROACH,
+    CLAIM,
+    EXPLORE,
+    LEAD,
+    TRANSPORT,
+    cfg,
+    vf,
+    vi,
+    vt,
+)
+from wire.body import NO_OBJECT, ObjectSeen
+from wire.messages import Scalar
+
+NONE = float("-inf")  # "never", for times
+PEER_LOST = "peer_lost"  # injected by team mode's failure detector (`agent.process`)
+Assign = dict[str, Value]
+
+
+# -- messages ------------------------------------------------------------------------------------
+
+
+def md(view: View, key: str) -> Any:
+    """A field of the received message's data."""
+    assert view.msg is not None
+    return view.msg.data[key]
+
+
+def sender(view: View) -> int:
+    """Who sent the received message."""
+    assert view.msg is not None
+    return view.msg.sender
+
+
+def msg(name: str, dest: int, data: Mapping[str, Scalar], reliable: bool = True) -> Outgoing:
+    """An event to send (reliable unless said otherwise)."""
+    return Outgoing(name, dest, data=data, reliable=reliable)
+
+
+def object_data(view: View, missing: int) -> dict[str, Scalar]:
+    """An offer's (or a recruit's) description of this robot's object and its open slots."""
+    return {
+        "j": vi(view, "obj"),
+        "x": vf(view, "ox"),
+        "y": vf(view, "oy"),
+        "k": vi(view, "ok"),
+        "v": vf(view, "ov"),
+        "m": missing,
+    }
+
+
+# -- tables --------------------------------------------------------------------------------------
+
+
+def arbiter(view: View, obj: int) -> int:
+    """The team member that arbitrates claims on `obj`: ``team[obj % n]``, or, once that one
+    is lost, the next member in team order (cyclically) that this robot does not know lost."""
+    team = cfg(view).team
+    lost = vt(view, "lost")
+    if not lost:
+        return team[obj % len(team)]
+    return arbiter_among(team, lost, obj)
+
+
+def arbiter_among(team: tuple[int, ...], lost: tuple[float, ...], obj: int) -> int:
+    """The arbiter of `obj` once the robots in `lost` are gone (see `arbiter`)."""
+    n = len(team)
+    for step in range(n):
+        r = team[(obj + step) % n]
+        if float(r) not in lost:
+            return r
+    return team[obj % n]  # not reached: a robot never counts itself lost
+
+
+def in_grace(view: View, obj: int) -> bool:
+    """This robot took over arbitration less than handover_s ago and `obj` is not one of its
+    own (``team[obj % n]``): it records re-registrations of `obj` but grants no new claim."""
+    if view.now_s >= vf(view, "grace_until"):
+        return False
+    team = cfg(view).team
+    return team[obj % len(team)] != view.robot
+
+
+def is_lost(view: View, robot: int) -> bool:
+    """This robot has been told that `robot` is lost (it stays lost for the run)."""
+    lost = vt(view, "lost")
+    return bool(lost) and float(robot) in lost
+
+
+def table_leader(view: View, obj: int) -> int:
+    """The leader this robot's arbiter table gives for `obj` (NO_OBJECT if none)."""
+    t = vt(view, "claims")
+    for i in range(0, len(t), 3):
+        if int(t[i]) == obj:
+            return int(t[i + 1])
+    return NO_OBJECT
+
+
+def without(t: tuple[float, ...], key: int, width: int) -> tuple[float, ...]:
+    """A flat table of `width`-wide rows without the rows keyed `key`."""
+    out: list[float] = []
+    for i in range(0, len(t), width):
+        if int(t[i]) != key:
+            out.extend(t[i : i + width])
+    return tuple(out)
+
+
+def ignored(view: View, obj: int) -> bool:
+    """True while `obj` is on this robot's ignore list."""
+    t = vt(view, "ignore")
+    return any(int(t[i]) == obj and t[i + 1] > view.now_s for i in range(0, len(t), 2))
+
+
+def ignore(view: View, obj: int) -> tuple[float, ...]:
+    """The ignore list with `obj` added for ignore_s (expired entries dropped)."""
+    t = vt(view, "ignore")
+    kept: list[float] = []
+    for i in range(0, len(t), 2):
+        if int(t[i]) != obj and t[i + 1] > view.now_s:
+            kept += [t[i], t[i + 1]]
+    return (*kept, float(obj), view.now_s + cfg(view).ignore_s)
+
+
+def ids(t: tuple[float, ...]) -> list[int]:
+    """Robot ids stored as floats."""
+    return [int(x) for x in t]
+
+
+def vol_pending(view: View) -> bool:
+    """This robot stands by a volunteer it sent less than vol_timeout_s ago."""
+    if vi(view, "vol_obj") == NO_OBJECT:
+        return False
+    return view.now_s <= vf(view, "vol_t") + cfg(view).vol_timeout_s
+
+
+# -- finding objects -----------------------------------------------------------------------------
+
+
+def candidate(view: View) -> ObjectSeen | None:
+    """The nearest object in sight that this robot neither holds nor ignores.
+
+    A remembered object waits until the role taken instead of it is over (back in Explore).
+    """
+    objects = f.obs_of(view).objects
+    if not objects:
+        return None
+    best, best_d = None, math.inf
+    own = vi(view, "obj")
+    mem = vi(view, "mem_obj") if f.role(view) != EXPLORE else NO_OBJECT
+    for o in objects:
+        if o.id in (own, mem) or ignored(view, o.id):
+            continue
+        d = f.distance_to(view, o.x, o.y)
+        if d < best_d:
+            best, best_d = o, d
+    return best
+
+
+def local_free(view: View, o: ObjectSeen) -> bool:
+    """This robot arbitrates `o`, its table gives it no leader (but maybe this robot) and no
+    handover grace keeps it from granting `o`."""
+    return (
+        arbiter(view, o.id) == view.robot
+        and table_leader(view, o.id) in (NO_OBJECT, view.robot)
+        and not in_grace(view, o.id)
+    )
+
+
+def found_free(view: View) -> bool:
+    """An object in sight that this robot arbitrates and nobody leads."""
+    o = candidate(view)
+    return o is not None and local_free(view, o)
+
+
+def found_other(view: View) -> bool:
+    """An object in sight to claim through its arbiter (or to join, if it has a leader)."""
+    o = candidate(view)
+    return o is not None and not local_free(view, o)
+
+
+def claim_of(view: View, o: ObjectSeen) -> Assign:
+    """Variables of a claim on `o` (its term the next of this robot's claim counter)."""
+    return {
+        "claim_obj": o.id,
+        "claim_x": o.x,
+        "claim_y": o.y,
+        "claim_k": o.k,
+        "claim_v": o.v,
+        "claim_t": view.now_s,
+        "claim_term": vi(view, "claim_term") + 1,
+    }
+
+
+def start_claim(view: View) -> Assign:
+    """Explore → Claim: claim the object found; if this robot's table names a leader, join.
+
+    A robot that arbitrates the object but may not grant it yet (a handover grace) keeps the
+    claim to itself: `claim_here` settles it once the grace is over.
+    """
+    o = candidate(view)
+    assert o is not None
+    assign: Assign = {
+        **claim_of(view, o),
+        "obj": o.id,
+        "ox": o.x,
+        "oy": o.y,
+        "ok": o.k,
+        "ov": o.v,
+        "vol_obj": NO_OBJECT,
+        "vol_leader": NO_OBJECT,
+    }
+    leader = table_leader(view, o.id)
+    if arbiter(view, o.id) == view.robot and leader != NO_OBJECT:  # it has a leader: join it
+        assign.update(claim_obj=NO_OBJECT, vol_obj=o.id, vol_t=view.now_s, vol_leader=leader)
+    if vi(view, "mem_obj") == o.id:
+        assign["mem_obj"] = NO_OBJECT
+    return assign
+
+
+def join_bid(view: View) -> float:
+    """The bid of a robot that found an object with a leader: μ of attaching to it."""
+    o = f.seen(view, vi(view, "obj"))
+    d = f.distance_to(view, o.x, o.y) if o is not None else 0.0
+    return f.utility(view, vf(view, "ov"), vi(view, "ok") - 2, d)
+
+
+def send_claim(view: View) -> list[Outgoing]:
+    """Claim through the arbiter; or, knowing the leader, volunteer to it."""
+    if vi(view, "claim_obj") != NO_OBJECT:
+        return send_claim_msg(view)
+    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": join_bid(view)}
+    return [msg("volunteer", vi(view, "vol_leader"), data, reliable=False)]
+
+
+def send_claim_msg(view: View) -> list[Outgoing]:
+    """The pending claim, to its object's arbiter (none when that is this robot)."""
+    obj = vi(view, "claim_obj")
+    dest = arbiter(view, obj)
+    if dest == view.robot:
+        return []
+    return [msg("claim", dest, {"j": obj, "t": vi(view, "claim_term")})]
+
+
+def claim_over(view: View) -> bool:
+    """The claim or the join went unanswered for too long."""
+    if vi(view, "claim_obj") != NO_OBJECT:
+        return view.now_s > vf(view, "claim_t") + cfg(view).claim_timeout_s
+    return not vol_pending(view)
+
+
+def give_up(view: View) -> Assign:
+    """Claim → Explore: leave the object alone for a while."""
+    return {
+        "ignore": ignore(view, vi(view, "obj")),
+        "obj": NO_OBJECT,
+        "claim_obj": NO_OBJECT,
+        "vol_obj": NO_OBJECT,
+        "vol_leader": NO_OBJECT,
+    }
+
+
+def forget_due(view: View) -> bool:
+    """Back where the remembered object was, and it is not there (someone delivered it)."""
+    mem = vi(view, "mem_obj")
+    if mem == NO_OBJECT:
+        return False
+    reach = cfg(view).sensing_m - 0.5
+    near = f.distance_to(view, vf(view, "mem_x"), vf(view, "mem_y")) < reach
+    return near and f.seen(view, mem) is None
+
+
+def forget(view: View) -> Assign:
+    """Drop the remembered object."""
+    return {"mem_obj": NO_OBJECT}
+
+
+def turn_due(view: View) -> bool:
+    """Time to redraw the random walk's heading, or a wall ahead."""
+    return view.now_s >= vf(view, "turn_t") or f.near_wall_heading(view)
+
+
+def turn(view: View) -> Assign:
+    """A new heading (inwards at a wall) and the time of the next redraw."""
+    c = cfg(view)
+    if f.near_wall_heading(view):
+        heading = f.inward_heading(view)
+    else:
+        heading = vf(view, "heading") + view.rng.uniform(-1.5, 1.5)
+    return {"heading": heading, "turn_t": view.now_s + view.rng.uniform(c.turn_s_min, c.turn_s_max)}
+
+
+# -- claims, as arbiter and as claimer (every role) ------------------------------------------------
+
+
+def may_arbitrate(view: View) -> bool:
+    """The received claim is on an object this robot arbitrates and may grant now."""
+    j = int(md(view, "j"))
+    return arbiter(view, j) == view.robot and not in_grace(view, j)
+
+
+def arbitrate(view: View) -> Assign:
+    """Record the claim when the object has no leader (or this claimer leads it already)."""
+    j = int(md(view, "j"))
+    if table_leader(view, j) in (NO_OBJECT, sender(view)):
+        row = (float(j), float(sender(view)), float(md(view, "t")))
+        return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
+    return {}
+
+
+def _without_claimer(t: tuple[float, ...], obj: int | None, claimer: int) -> tuple[float, ...]:
+    """Deferred claims (object, claimer, term) without `claimer`'s (on `obj`, or on any)."""
+    out: list[float] = []
+    for i in range(0, len(t), 3):
+        if int(t[i + 1]) != claimer or (obj is not None and int(t[i]) != obj):
+            out.extend(t[i : i + 3])
+    return tuple(out)
+
+
+def defer_claim(view: View) -> Assign:
+    """A claim this robot may not answer yet: in a handover grace, or sent by a robot that
+    already knows of a loss which makes this robot the arbiter. Answered by `answer_deferred`
+    once this robot arbitrates the object and its grace is over."""
+    j, r = int(md(view, "j")), sender(view)
+    rows = _without_claimer(vt(view, "deferred"), j, r)
+    return {"deferred": (*rows, float(j), float(r), float(md(view, "t")))}
+
+
+def register(view: View) -> Assign:
+    """A leader re-registers its claim after its arbiter was lost: record it unless the table
+    names another leader (it does not, when the grace outlasts the spread of detections)."""
+    j = int(md(view, "j"))
+    if table_leader(view, j) not in (NO_OBJECT, sender(view)):
+        return {}
+    row = (float(j), float(sender(view)), float(md(view, "t")))
+    return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
+
+
+def deferred_due(view: View) -> bool:
+    """A deferred claim this robot may now answer."""
+    t = vt(view, "deferred")
+    if not t:
+        return False
+    for i in range(0, len(t), 3):
+        j = int(t[i])
+        if arbiter(view, j) == view.robot and not in_grace(view, j):
+            return True
+    return False
+
+
+def answer_deferred(view: View) -> Assign:
+    """Arbitrate the deferred claims now due, in the order they came (the first one wins)."""
+    t, claims = vt(view, "deferred"), vt(view, "claims")
+    kept: list[float] = []
+    answers: list[float] = []
+    for i in range(0, len(t), 3):
+        j, r, term = int(t[i]), int(t[i + 1]), t[i + 2]
+        if arbiter(view, j) != view.robot or in_grace(view, j):
+            kept.extend(t[i : i + 3])
+            continue
+        leader = NO_OBJECT
+        for k in range(0, len(claims), 3):
+            if int(claims[k]) == j:
+                leader = int(claims[k + 1])
+        if leader in (NO_OBJECT, r):
+            claims = (*without(claims, j, 3), float(j), float(r), term)
+            leader = r
+        answers.extend((float(j), float(r), term, float(leader)))
+    return {"deferred": tuple(kept), "claims": claims, "answers": tuple(answers)}
+
+
+def send_deferred(view: View) -> list[Outgoing]:
+    """The answers `answer_deferred` decided on: granted, or taken naming the leader."""
+    t = vt(view, "answers")
+    out = []
+    for i in range(0, len(t), 4):
+        j, r, term, leader = int(t[i]), int(t[i + 1]), int(t[i + 2]), int(t[i + 3])
+        data: dict[str, Scalar] = {"j": j, "t": term, "l": leader}
+        out.append(msg("granted" if leader == r else "taken", r, data))
+    return out
+
+
+def answer_claim(view: View) -> list[Outgoing]:
+    """granted (to the object's leader) or taken (naming the leader)."""
+    j = int(md(view, "j"))
+    leader = table_leader(view, j)
+    data: dict[str, Scalar] = {"j": j, "t": int(md(view, "t")), "l": leader}
+    return [msg("granted" if leader == sender(view) else "taken", sender(view), data)]
+
+
+def release(view: View) -> Assign:
+    """Drop a claim its leader gave up, if it is still the claim of that term."""
+    j, t = int(md(view, "j")), vt(view, "claims")
+    for i in range(0, len(t), 3):
+        if int(t[i]) == j and int(t[i + 1]) == sender(view) and int(t[i + 2]) == md(view, "t"):
+            return {"claims": t[:i] + t[i + 3 :]}
+    return {}
+
+
+def granted_ok(view: View) -> bool:
+    """The grant answers this robot's pending claim."""
+    return (
+        f.role(view) in (CLAIM, APPROACH)
+        and md(view, "j") == vi(view, "claim_obj")
+        and md(view, "t") == vi(view, "claim_term")
+    )
+
+
+def taken(view: View) -> Assign:
+    """The object has a leader: a robot in Claim volunteers to it; one in Approach moves on.
+
+    A leader this robot knows lost means the arbiter has not heard of the loss yet: claim
+    again (next term), until it has and releases the lost leader's claim.
+    """
+    j = int(md(view, "j"))
+    if j != vi(view, "claim_obj") or md(view, "t") != vi(view, "claim_term"):
+        return {}
+    if is_lost(view, int(md(view, "l"))):
+        return {"claim_term": vi(view, "claim_term") + 1}
+    if f.role(view) == CLAIM:
+        leader = int(md(view, "l"))
+        return {"claim_obj": NO_OBJECT, "vol_obj": j, "vol_leader": leader, "vol_t": view.now_s}
+    return {"claim_obj": NO_OBJECT, "ignore": ignore(view, j)}
+
+
+def send_taken(view: View) -> list[Outgoing]:
+    """After `taken`: the claim again (the leader named is lost), or the volunteer to join."""
+    if is_lost(view, int(md(view, "l"))) and md(view, "j") == vi(view, "claim_obj"):
+        if vi(view, "claim_term") == int(md(view, "t")) + 1:
+            return send_claim_msg(view)
+        return []
+    return send_join(view)
+
+
+def send_join(view: View) -> list[Outgoing]:
+    """A robot in Claim told the object's leader: volunteer to it."""
+    if f.role(view) != CLAIM or vf(view, "vol_t") != view.now_s:
+        return []
+    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": join_bid(view)}
+    return [msg("volunteer", vi(view, "vol_leader"), data, reliable=False)]
+
+
+def unclaim_stale(view: View) -> list[Outgoing]:
+    """A grant nobody waits for any more: give the claim back at once."""
+    data: dict[str, Scalar] = {"j": int(md(view, "j")), "t": int(md(view, "t"))}
+    return [msg("unclaim", sender(view), data)]
+
+
+# -- volunteering (every role) ------------------------------------------------------------------
+
+
+def settled(view: View) -> bool:
+    """Explore, or a role taken at least settle_s ago: only then are new roles weighed.
+
+    Without it, two robots each one short of a team could swap teams for ever at τ = 0.
+    """
+    return f.role(view) == EXPLORE or view.now_s >= vf(view, "role_t") + cfg(view).settle_s
+
+
+def _may_volunteer(view: View) -> bool:
+    r = f.role(view)
+    if r in (TRANSPORT, CLAIM) or (r == LEAD and vt(view, "committed")):
+        return False
+    return vi(view, "claim_obj") == NO_OBJECT and not vol_pending(view) and settled(view)
+
+
+def hear_offer(view: View) -> Assign:
+    """Track the own leader's open slots; volunteer when μ_new − μ_cur > τ."""
+    j, m = int(md(view, "j")), int(md(view, "m"))
+    if j == vi(view, "obj"):
+        if sender(view) == vi(view, "leader") and f.role(view) != LEAD:
+            return {"missing": m}
+        return {}
+    if m <= 0 or not _may_volunteer(view):
+        return {}
+    d = f.distance_to(view, float(md(view, "x")), float(md(view, "y")))
+    bid = f.utility(view, float(md(view, "v")), m - 1, d)
+    if bid - f.current_utility(view) <= cfg(view).tau:
+        return {}
+    return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
+
+
+def send_volunteer(view: View) -> list[Outgoing]:
+    """The volunteer that hearing this offer decided on, if any."""
+    if vf(view, "vol_t") != view.now_s or vi(view, "vol_obj") != md(view, "j"):
+        return []
+    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": vf(view, "vol_mu")}
+    return [msg("volunteer", sender(view), data, reliable=False)]
+
+
+def declines_mine(view: View) -> bool:
+    """A decline of the volunteer this robot stands by."""
+    return md(view, "j") == vi(view, "vol_obj") and sender(view) == vi(view, "vol_leader")
+
+
+def decline_ok(view: View) -> bool:
+    """A decline of the volunteer a robot in Claim stands by (it ends the Claim)."""
+    return f.role(view) == CLAIM and declines_mine(view)
+
+
+def clear_vol(view: View) -> Assign:
+    """A decline: stop standing by that volunteer."""
+    if declines_mine(view):
+        return {"vol_obj": NO_OBJECT, "vol_leader": NO_OBJECT}
+    return {}
+
+
+def decline(view: View) -> list[Outgoing]:
+    """Decline the received volunteer."""
+    return [msg("decline", sender(view), {"j": int(md(view, "j"))}, reliable=False)]
+
+
+def resign_stale(view: View) -> list[Outgoing]:
+    """Refuse a recruit this robot cannot take: the leader frees the slot."""
+    return [msg("resign", sender(view), {"j": int(md(view, "j"))})]
+
+
+# -- a lost peer (every role) ---------------------------------------------------------------------
+
+
+def from_lost(view: View) -> bool:
+    """The received message comes from a peer this robot knows is lost: it is dropped unread
+    (whatever it was sent before dying, or was still in the mailbox when the loss was told)."""
+    lost = vt(view, "lost")
+    return bool(lost) and float(sender(view)) in lost
+
+
+def leads(view: View) -> bool:
+    """This robot leads its object (AttachLead, or Transport as the leader)."""
+    r = f.role(view)
+    return r == LEAD or (r == TRANSPORT and vi(view, "leader") == view.robot)
+
+
+def _successor(team: tuple[int, ...], lost: tuple[float, ...], robot: int) -> int:
+    """Who arbitrates what `robot` arbitrated, once the robots in `lost` (with it) are gone."""
+    return arbiter_among(team, lost, team.index(robot)) if robot in team else NO_OBJECT
+
+
+def note_lost(view: View) -> Assign:
+    """A peer is lost (``peer_lost``, its sender): the books every role keeps forget it.
+
+    It joins the lost peers for good; its claims (as a leader) leave this robot's arbiter
+    table and its deferred claims and bids are dropped. The robot that now arbitrates what the
+    lost peer did starts its handover grace. A volunteer to the lost peer is void: a robot in
+    Claim that was joining it claims the object afresh. A pending claim the lost peer was to
+    answer goes to the new arbiter (`send_lost`), or stays with this robot in Claim if that is
+    it (an optional claim from Approach is dropped). A leader that now arbitrates its own
+    object records its claim itself. The roles' own edges do the rest (`agent.tasks.search`).
+    """
+    p = sender(view)
+    lost = vt(view, "lost")
+    if p == view.robot or float(p) in lost:
+        return {}
+    now_lost = (*lost, float(p))
+    c = cfg(view)
+    claims = vt(view, "claims")
+    kept: list[float] = []
+    for i in range(0, len(claims), 3):
+        if int(claims[i + 1]) != p:
+            kept.extend(claims[i : i + 3])
+    assign: Assign = {
+        "lost": now_lost,
+        "deferred": _without_claimer(vt(view, "deferred"), None, p),
+        "bids": without(vt(view, "bids"), p, 2),
+    }
+    if _successor(c.team, now_lost, p) == view.robot:
+        assign["grace_until"] = view.now_s + c.handover_s
+    role, obj = f.role(view), vi(view, "obj")
+    if vi(view, "vol_leader") == p:
+        assign.update(vol_obj=NO_OBJECT, vol_leader=NO_OBJECT)
+        if role == CLAIM and vi(view, "claim_obj") == NO_OBJECT and vi(view, "vol_obj") == obj:
+            assign.update(claim_obj=obj, claim_x=vf(view, "ox"), claim_y=vf(view, "oy"))
+            assign.update(claim_k=vi(view, "ok"), claim_v=vf(view, "ov"), claim_t=view.now_s)
+            assign["claim_term"] = vi(view, "claim_term") + 1
+    pending = vi(view, "claim_obj")
+    if pending != NO_OBJECT and arbiter_among(c.team, lost, pending) == p:
+        if role == APPROACH and arbiter_among(c.team, now_lost, pending) == view.robot:
+            assign["claim_obj"] = NO_OBJECT
+        else:
+            assign["claim_t"] = view.now_s
+    inherit = obj != NO_OBJECT and arbiter_among(c.team, lost, obj) == p
+    if inherit and leads(view) and arbiter_among(c.team, now_lost, obj) == view.robot:
+        row = (float(obj), float(view.robot), float(vi(view, "lead_term")))
+        kept = [*without(tuple(kept), obj, 3), *row]
+    assign["claims"] = tuple(kept)
+    return assign
+
+
+def send_lost(view: View) -> list[Outgoing]:
+    """After `note_lost`: a leader whose arbiter was lost re-registers with the new one
+    (``reclaim``, with its lead term, so its later release matches); a claim the lost peer
+    was to answer, or one made afresh, goes to the object's arbiter now."""
+    p = sender(view)
+    team = cfg(view).team
+    before = tuple(x for x in vt(view, "lost") if int(x) != p)
+    out: list[Outgoing] = []
+    obj = vi(view, "obj")
+    if leads(view) and obj != NO_OBJECT and arbiter_among(team, before, obj) == p:
+        dest = arbiter(view, obj)
+        if dest != view.robot:
+            out.append(msg("reclaim", dest, {"j": obj, "t": vi(view, "lead_term")}))
+    if vi(view, "claim_obj") != NO_OBJECT and vf(view, "claim_t") == view.now_s:
+        out += send_claim_msg(view)
+    return out

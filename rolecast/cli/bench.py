@@ -1,0 +1,82 @@
+"""`rolecast bench ...`: commands that print speed figures (measured here, never in the cores).
+
+Each prints, beside its figure, a floor measured in the same run (pymunk alone, the pacing loop,
+bare Zenoh peers); the measurements are in `rolecast.perf`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from rolecast.cli.common import guard, load_or_exit
+from rolecast.perf.search import BENCH_SEARCH
+from rolecast.perf.world import BENCH_WORLD
+
+app = typer.Typer(help="Benchmarks that print figures.", no_args_is_help=True)
+
+
+@app.command("world")
+def world(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    seconds: float = typer.Option(120.0, "--seconds", min=1.0, help="Sim seconds to time."),
+    repeat: int = typer.Option(4, "--repeat", min=1, help="Timed windows (best is reported)."),
+    scenario: Path = typer.Option(BENCH_WORLD, help="The scene to run."),
+    seed: int = typer.Option(1, help="Seed for placement and driving."),
+) -> None:
+    """Time the world: robots driving, sensing every 0.1 s; print steps/s and the RTF.
+
+    `rtf` is the real-time factor of the time spent inside the world (acting, physics, sensing,
+    building observations) in the best of `repeat` windows, as timeit reports the best run:
+    other load on the machine only ever slows a window down. The median window and the figure
+    including the bench's own driver are printed beside it.
+    """
+    from rolecast.perf import world as perf
+
+    result = perf.measure(load_or_exit(scenario, seed), scenario, seed, seconds, repeat)
+    typer.echo(json.dumps(result) if as_json else perf.report(result))
+
+
+@app.command("search")
+def search(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    repeat: int = typer.Option(3, "--repeat", min=1, help="Identical runs (best is reported)."),
+    scenario: Path = typer.Option(BENCH_SEARCH, help="The search scenario to run."),
+    seed: int = typer.Option(1, help="Seed of the run."),
+    tau: float = typer.Option(0.0, help="Reallocation threshold τ."),
+) -> None:
+    """Time one paper-size search run in bench mode: world, 20 engines, bus and links.
+
+    `rtf` is sim time over the wall time of the fastest of `repeat` identical runs (other load
+    on the machine only ever slows a run down); the median and the CPU-time figure are printed
+    beside it.
+    """
+    from rolecast.perf import search as perf
+    from scenarios import load_scenario
+
+    # placed by the run's seed, as `rolecast run` places it
+    sc = guard(lambda: load_scenario(scenario))
+    result = perf.measure(sc, scenario, seed, tau, repeat)
+    typer.echo(json.dumps(result) if as_json else perf.report(result))
+
+
+@app.command("team")
+def team(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    seconds: float = typer.Option(60.0, min=5.0, help="Wall seconds to measure."),
+    scenario: Path | None = typer.Option(None, help="Scenario (default: the search scenario)."),
+    floor_s: float = typer.Option(
+        20.0, "--floor-seconds", min=0.0, help="Wall seconds per floor measurement (0: none)."
+    ),
+) -> None:
+    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency;
+    then the floor: the same pacing and bare Zenoh peers on this machine without the team."""
+    from rolecast.perf.team import measure, report
+
+    def say(line: str) -> None:
+        typer.echo(line, err=True)
+
+    result = guard(lambda: measure(scenario, seconds, say, floor_s=floor_s or None))
+    typer.echo(json.dumps(result) if as_json else report(result))

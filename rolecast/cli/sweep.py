@@ -1,0 +1,225 @@
+"""`rolecast sweep loss|tau`: many seeded runs, a CSV of one row per run, and the plots."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+from rich.table import Table
+
+from rolecast.cli.common import EXIT_BAD_INPUT
+from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
+from rolecast.experiments.sweep import (
+    DaskExecutor,
+    Executor,
+    Job,
+    LocalPool,
+    parse_range,
+    run_sweep,
+)
+from scenarios import ScenarioError, load_scenario
+
+app = typer.Typer(help="Seeded sweeps over loss rate or τ, with plots.", no_args_is_help=True)
+DETECTORS = ("supervisor", "timeout")  # the run JSON's deadlock_by
+UNKNOWN = "unknown"  # a deadlocked row from a CSV written before it had deadlock_by
+
+
+def _executor(jobs: int, scheduler: str | None) -> Executor:
+    if scheduler:
+        return DaskExecutor(scheduler)
+    return LocalPool(jobs or (os.cpu_count() or 1))
+
+
+def _check(path: Path, values: str) -> list[float]:
+    try:
+        load_scenario(path)
+        return parse_range(values)
+    except ScenarioError as exc:
+        for problem in exc.problems:
+            typer.echo(f"{exc.source}: {problem}", err=True)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _run(jobs: list[Job], out: Path, executor: Executor) -> list[dict[str, str]]:
+    csv_path = out / "runs.csv"
+    started = time.perf_counter()
+    columns = (BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*Progress.get_default_columns()[:1], *columns, transient=False) as bar:
+        from rolecast.experiments.sweep import pending
+
+        task = bar.add_task("runs", total=len(jobs), completed=len(jobs) - pending(jobs, csv_path))
+        rows = run_sweep(jobs, csv_path, executor, lambda row: bar.advance(task))
+    Console(stderr=True).print(
+        f"{len(rows)} rows in {csv_path} ({time.perf_counter() - started:.1f} s this time)"
+    )
+    return rows
+
+
+@app.command("loss")
+def loss(
+    scenario: Path = typer.Argument(..., help="Scenario file (manipulation)."),
+    rates: str = typer.Option("0:0.9:0.1", help="Loss rates START:STOP:STEP or a,b,c."),
+    runs: int = typer.Option(200, min=1, help="Seeded runs per rate and mode."),
+    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    out: Path = typer.Option(Path("out/loss"), help="Output directory."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+) -> None:
+    """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
+    values = _check(scenario, rates)
+    todo = [
+        Job(
+            (("comm", comm), ("loss", f"{rate:g}"), ("seed", str(seed))),
+            str(scenario),
+            seed,
+            loss_p=rate,
+            comm=comm,
+        )
+        for comm in ("explicit", "implicit")
+        for rate in values
+        for seed in range(1, runs + 1)
+    ]
+    rows = _run(todo, out, _executor(jobs, scheduler))
+    series = _by(rows, "comm", "loss", "sim_time_s", only_completed=True)
+    png = series_plot(
+        series,
+        out / "completion_vs_loss.png",
+        xlabel="message loss rate",
+        ylabel="completion time [s]",
+        title="Completion time vs loss (mean, 95% CI)",
+    )
+    _table(series, "loss", rows)
+    typer.echo(f"plot: {png}")
+
+
+def _by(
+    rows: list[dict[str, str]], series: str, x: str, y: str, *, only_completed: bool
+) -> dict[str, dict[float, list[float]]]:
+    out: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        if only_completed and row.get("completed") != "True":
+            continue
+        out[row[series]][float(row[x])].append(float(row[y]))
+    return {k: dict(v) for k, v in out.items()}
+
+
+def _table(series: dict[str, dict[float, list[float]]], x: str, rows: list[dict[str, Any]]) -> None:
+    table = Table(title=f"mean completion time by {x} (runs that completed)")
+    table.add_column(x)
+    names = sorted(series)
+    for name in names:
+        table.add_column(f"{name} [s]")
+        table.add_column("n")
+    xs = sorted({v for s in series.values() for v in s})
+    for xv in xs:
+        cells = [f"{xv:g}"]
+        for name in names:
+            mean, half = mean_ci95(series[name].get(xv, []))
+            cells += [f"{mean:.1f} ± {half:.1f}", str(len(series[name].get(xv, [])))]
+        table.add_row(*cells)
+    Console().print(table)
+
+
+@app.command("tau")
+def tau(
+    scenario: Path = typer.Argument(..., help="Scenario file (search)."),
+    taus: str = typer.Option("0:0.8:0.1", help="Thresholds τ START:STOP:STEP or a,b,c."),
+    runs: int = typer.Option(100, min=1, help="Seeded runs per τ."),
+    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    out: Path = typer.Option(Path("out/tau"), help="Output directory."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+) -> None:
+    """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
+    values = _check(scenario, taus)
+    todo = [
+        Job((("tau", f"{t:g}"), ("seed", str(seed))), str(scenario), seed, tau=t)
+        for t in values
+        for seed in range(1, runs + 1)
+    ]
+    rows = _run(todo, out, _executor(jobs, scheduler))
+    times: dict[float, list[float]] = defaultdict(list)
+    for row in rows:
+        if row.get("completed") == "True":
+            times[float(row["tau"])].append(float(row["sim_time_s"]))
+    fig14 = series_plot(
+        {"completed runs": times},
+        out / "tau_completion.png",
+        xlabel="reallocation threshold τ",
+        ylabel="completion time [s]",
+        title="Completion time vs τ (mean of completed runs, 95% CI)",
+    )
+    locks = deadlocks_per_100(rows)
+    fig15 = interval_plot(
+        {"deadlocks": locks},
+        out / "tau_deadlocks.png",
+        xlabel="reallocation threshold τ",
+        ylabel="deadlocks per 100 runs",
+        title="Deadlocks vs τ (95% Wilson interval)",
+    )
+    _tau_table(times, locks, rows)
+    typer.echo(f"plots: {fig14} {fig15}")
+
+
+def deadlocks_per_100(rows: list[dict[str, str]]) -> dict[float, tuple[float, float, float]]:
+    """τ -> deadlocks per 100 runs with its 95% Wilson interval (low, high)."""
+    counts: dict[float, list[int]] = defaultdict(lambda: [0, 0])
+    for row in rows:
+        tally = counts[float(row["tau"])]
+        tally[0] += row.get("deadlocked") == "True"
+        tally[1] += 1
+    out = {}
+    for x, (k, n) in counts.items():
+        p, low, high = wilson95(k, n)
+        out[x] = (100 * p, 100 * low, 100 * high)
+    return out
+
+
+def deadlocks_by_detector(rows: list[dict[str, str]]) -> dict[float, dict[str, int]]:
+    """τ -> deadlocked runs by the detector that ended them ("supervisor", "timeout"; UNKNOWN
+    for rows from before the CSV had a deadlock_by column)."""
+    out: dict[float, dict[str, int]] = {}
+    for row in rows:
+        counts = out.setdefault(float(row["tau"]), dict.fromkeys(DETECTORS, 0))
+        if row.get("deadlocked") == "True":
+            by = row.get("deadlock_by") or UNKNOWN
+            counts[by] = counts.get(by, 0) + 1
+    return out
+
+
+def _tau_table(
+    times: dict[float, list[float]],
+    locks: dict[float, tuple[float, float, float]],
+    rows: list[dict[str, str]],
+) -> None:
+    table = Table(title="search: completion time and deadlocks by τ")
+    for col in ("τ", "runs", "completed", "completion, s (95% CI)", "deadlocks /100 (95% CI)"):
+        table.add_column(col)
+    by = deadlocks_by_detector(rows)
+    detectors = [*DETECTORS]
+    if any(UNKNOWN in counts for counts in by.values()):
+        detectors.append(UNKNOWN)
+    for name in detectors:
+        table.add_column(f"by {name}")
+    runs: dict[float, int] = defaultdict(int)
+    for row in rows:
+        runs[float(row["tau"])] += 1
+    for x in sorted(locks):
+        mean, half = mean_ci95(times.get(x, []))
+        p, low, high = locks[x]
+        time_cell = f"{mean:.0f} ± {half:.0f}" if times.get(x) else "-"
+        table.add_row(
+            f"{x:g}",
+            str(runs[x]),
+            str(len(times.get(x, []))),
+            time_cell,
+            f"{p:.0f} [{low:.0f}, {high:.0f}]",
+            *(str(by.get(x, {}).get(name, 0)) for name in detectors),
+        )
+    Console().print(table)

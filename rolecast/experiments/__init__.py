@@ -1,0 +1,1 @@
+"""Experiments: seeded sweeps over a parameter and their plots."""

@@ -1,0 +1,1 @@
+"""Speed benchmarks (`rolecast bench`): world, search, team, and the machine's floor."""

@@ -1,0 +1,458 @@
+"""Recordings of runs for the rerun viewer: the only module that imports rerun.
+
+Theory of operation
+-------------------
+A `Recorder` owns one rerun recording stream: application id ``rolecast`` and a recording id
+chosen by the caller, so that every process of a team run writes into the same recording and
+the per-process files `merge` into one run. rerun is imported when a recorder is made, never
+when this module is imported, so a robot process pays for it only when recording is asked.
+
+Sinks (`Sinks`): a file (headless, CI-safe), a spawned local viewer, a running viewer at a URL.
+A viewer is probed with one short TCP connect before anything is sent to it; one that cannot
+be reached (no display, no viewer binary, nothing listening) is reported in one warning line
+and dropped, so a run never crashes or waits on it (rerun's own gRPC client would retry for
+seconds on every flush).
+
+Entities, on the ``sim_time`` timeline (seconds), in world coordinates (metres):
+
+* ``world/arena``, ``world/walls``, ``world/obstacles/...``, ``world/goal`` — static, once;
+* ``world/objects/<id>`` — the object's outline labelled with its {k, v}, green in the goal;
+* ``robots/<id>/body`` — a disc coloured by role, labelled "<id> <role>"; ``heading``;
+  ``sensing`` (its sensing circle); ``arm`` (latch to anchor, green to red as it deflects);
+* ``robots/<id>/velocity`` and ``utility`` — scalar series; ``role`` — a state timeline;
+* ``robots/<id>/messages`` — arrows to the receivers of the events and acks it sent this tick
+  (offer, offer:resign, request, accept, confirm, pass, decline, docked, ack); ``lost`` —
+  arrows from the senders of what its links lost; ``log`` — both as text; ``path`` — its plan
+  while it leads.
+
+The work is split as a team's processes are: `world_frame` logs what the world knows (bodies,
+arms, objects, speeds), `robot_frame` what one robot knows (role, messages, utility, plan).
+rerun joins the two halves of ``robots/<id>/body`` (positions from the world, colour and label
+from the robot). A bench run does both through `on_tick`, the hook of `world_run.run`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import sys
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from rolecast.experiments.plots import ROLE_COLORS
+from rolecast.recording.scene import (
+    DEFLECTION_M_MAX,
+    LossWatch,
+    Mark,
+    Point,
+    Scene,
+    deflection_color,
+    forward_speed,
+    lost_marks,
+    role_color,
+    scene_of,
+    sent_marks,
+)
+from rolecast.recording.tools import (
+    INSTALL_HINT,
+    VIEWER_PORT,
+    RecordingError,
+    address_of,
+    flush_on_signals,
+    merge,
+    reachable,
+    rerun_binary,
+    viewer_problem,
+)
+
+if TYPE_CHECKING:
+    from agent.engine import StepResult
+    from rolecast.sim.lockstep import Bench
+    from scenarios.schema import Scenario
+    from wire.body import Observation
+    from wire.messages import PeerMessage
+    from world.snapshot import ArmState, ObjectState, Snapshot
+
+__all__ = [
+    "APPLICATION_ID",
+    "TIMELINE",
+    "Recorder",
+    "RecordingError",
+    "Scene",
+    "Sinks",
+    "blueprint",
+    "flush_on_signals",
+    "merge",
+    "recording",
+    "rerun_binary",
+    "scene_of",
+    "viewer_problem",
+]
+
+APPLICATION_ID = "rolecast"
+TIMELINE = "sim_time"
+FLUSH_TIMEOUT_S = 2.0
+Warn = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Sinks:
+    """Where a recording goes: a file, a spawned viewer, a running viewer at a URL."""
+
+    path: Path | None = None
+    view: bool = False
+    url: str | None = None
+
+    def any(self) -> bool:
+        """True if at least one sink is asked for."""
+        return self.path is not None or self.view or self.url is not None
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def blueprint(robots: Sequence[int]) -> Any:
+    """The default layout: the arena beside per-robot velocity and the role timelines."""
+    import rerun.blueprint as rrb
+
+    def each(part: str) -> list[str]:  # query expressions take no "*" but a trailing "/**"
+        return [f"/robots/{r}/{part}" for r in robots]
+
+    if len(robots) <= 4:
+        speeds = [
+            rrb.TimeSeriesView(origin=f"/robots/{r}/velocity", name=f"robot {r}: v [m/s]")
+            for r in robots
+        ]
+    else:
+        speeds = [rrb.TimeSeriesView(contents=each("velocity"), name="v [m/s]")]
+    arena = rrb.Spatial2DView(origin="/", contents=["/world/**", "/robots/**"], name="arena [m]")
+    right = rrb.Vertical(
+        *speeds,
+        rrb.StateTimelineView(contents=each("role"), name="roles"),
+        rrb.TextLogView(contents=each("log"), name="messages"),
+    )
+    return rrb.Blueprint(rrb.Horizontal(arena, right, column_shares=[3, 2]))
+
+
+@dataclass
+class _Shown:
+    """What is on screen for one robot, so only changes are logged."""
+
+    role: str | None = None
+    sent: bool = False
+    lost: bool = False
+    path: bool = False
+
+
+class Recorder:
+    """One run's rerun recording; see the module docstring."""
+
+    def __init__(
+        self,
+        sinks: Sinks,
+        *,
+        recording_id: str | None = None,
+        scene: Scene | None = None,
+        warn: Warn = _stderr,
+    ) -> None:
+        try:
+            import rerun as rr
+        except ImportError:
+            raise RecordingError(f"recording needs rerun-sdk ({INSTALL_HINT})") from None
+        self._rr: Any = rr
+        self._warn = warn
+        self.scene = scene or Scene()
+        self._rec: Any = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        targets = self._targets(sinks)
+        self.enabled = bool(targets)
+        if targets:
+            self._rec.set_sinks(*targets)
+        self._static_done = False
+        self._closed = False
+        self._shown: dict[int, _Shown] = {}
+        self._losses = LossWatch()
+
+    @property
+    def recording_id(self) -> str:
+        """The recording id (the same in every process of one run)."""
+        return str(self._rec.get_recording_id())
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Flush everything to the sinks and close them; later calls do nothing."""
+        if self._closed:
+            return
+        self._closed = True
+        if not self.enabled:
+            return
+        try:
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            self._warn(f"warning: recording not fully flushed: {exc}")
+        self._rec.disconnect()
+
+    # -- sinks ------------------------------------------------------------------------------
+
+    def _targets(self, sinks: Sinks) -> list[Any]:
+        targets: list[Any] = []
+        if sinks.path is not None:
+            sinks.path.parent.mkdir(parents=True, exist_ok=True)
+            targets.append(self._rr.FileSink(str(sinks.path)))
+        urls = self._spawn() if sinks.view else []
+        urls += [] if sinks.url is None else [sinks.url]
+        for url in dict.fromkeys(urls):
+            address = address_of(url)
+            if address is None:
+                self._warn(f"warning: --rerun-url: cannot read {url!r}; not streaming to it")
+            elif not reachable(address):
+                self._warn(f"warning: no rerun viewer at {url}; the run goes on without it")
+            else:
+                targets.append(self._rr.GrpcSink(url))
+        return targets
+
+    def _spawn(self) -> list[str]:
+        problem = viewer_problem()
+        if problem is not None:
+            self._warn(f"warning: {problem}; the run goes on without a viewer")
+            return []
+        if not reachable(("127.0.0.1", VIEWER_PORT)):  # else reuse the viewer running there
+            try:
+                self._rr.spawn(
+                    port=VIEWER_PORT,
+                    connect=False,
+                    executable_path=str(rerun_binary()),
+                    recording=self._rec,
+                )
+            except (RuntimeError, OSError) as exc:
+                self._warn(f"warning: cannot start the rerun viewer ({exc}); going on without it")
+                return []
+        return [f"rerun+http://127.0.0.1:{VIEWER_PORT}/proxy"]
+
+    # -- the world's half -------------------------------------------------------------------
+
+    def _log(self, entity: str, archetype: Any, *, static: bool = False) -> None:
+        self._rec.log(entity, archetype, static=static)
+
+    def _clear(self, entity: str) -> None:
+        self._rec.log(entity, self._rr.Clear(recursive=False))
+
+    def log_static(self, snap: Snapshot) -> None:
+        """Arena, walls, obstacles, goal, role colours and the layout (once per recording)."""
+        if self._static_done or not self.enabled:
+            return
+        self._static_done = True
+        rr = self._rr
+        for root in ("world", "robots"):  # 2D views draw +y down; flip so that +y is up
+            self._log(root, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
+        w, h = snap.arena_m
+        arena = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (0.0, 0.0)]
+        self._log("world/arena", rr.LineStrips2D([arena], colors=[0x808080FF]), static=True)
+        walls = [list(o.vertices_m) for o in snap.obstacles if o.kind == "wall"]
+        if walls:
+            strips = rr.LineStrips2D(walls, radii=0.03, colors=[0x555555FF])
+            self._log("world/walls", strips, static=True)
+        self._log_obstacles(snap)
+        if snap.goal is not None:
+            x0, y0, x1, y1 = snap.goal
+            goal = rr.Boxes2D(
+                mins=[(x0, y0)], sizes=[(x1 - x0, y1 - y0)], labels=["goal"], colors=[0x2ECC71FF]
+            )
+            self._log("world/goal", goal, static=True)
+        roles = sorted(ROLE_COLORS)
+        config = rr.StateConfiguration(values=roles, colors=[role_color(r) for r in roles])
+        robots = sorted(r.id for r in snap.robots)
+        for robot in robots:
+            self._log(f"robots/{robot}/role", config, static=True)
+            series = rr.SeriesLines(names=[f"robot {robot}"])
+            self._log(f"robots/{robot}/velocity", series, static=True)
+        self._rec.send_blueprint(blueprint(robots))
+
+    def _log_obstacles(self, snap: Snapshot) -> None:
+        rr, color = self._rr, [0x7F8C8DFF]
+        polygons = [[*o.vertices_m, o.vertices_m[0]] for o in snap.obstacles if o.kind == "polygon"]
+        discs = [o for o in snap.obstacles if o.kind == "disc"]
+        if polygons:
+            strips = rr.LineStrips2D(polygons, colors=color)
+            self._log("world/obstacles/polygons", strips, static=True)
+        if discs:
+            centers = [o.center_m for o in discs]
+            half = [(o.radius_m, o.radius_m) for o in discs]
+            shape = rr.Ellipses2D(centers=centers, half_sizes=half, colors=color)
+            self._log("world/obstacles/discs", shape, static=True)
+
+    def world_frame(self, snap: Snapshot) -> None:
+        """What the world knows at snap.t_s: bodies, headings, sensing, arms, objects, speeds."""
+        if not self.enabled:
+            return
+        self.log_static(snap)
+        self._rec.set_time(TIMELINE, duration=snap.t_s)
+        rr, sensing = self._rr, self.scene.sensing_m
+        arms = {a.robot: a for a in snap.arms}
+        for r in snap.robots:
+            x, y, th = r.pose
+            base = f"robots/{r.id}"
+            self._log(
+                f"{base}/body", rr.Points2D.from_fields(positions=[(x, y)], radii=[r.radius_m])
+            )
+            tip = (x + r.radius_m * math.cos(th), y + r.radius_m * math.sin(th))
+            self._log(f"{base}/heading", rr.LineStrips2D([[(x, y), tip]], colors=[0x202020FF]))
+            if r.id in sensing:
+                half = [(sensing[r.id], sensing[r.id])]
+                circle = rr.Ellipses2D(centers=[(x, y)], half_sizes=half, colors=[0xAAAAAA80])
+                self._log(f"{base}/sensing", circle)
+            self._log(f"{base}/velocity", rr.Scalars([forward_speed(r.pose, r.vel)]))
+            self._log_arm(r.id, r.arm, arms.get(r.id))
+        for o in snap.objects:
+            self._log_object(o)
+
+    def _log_arm(self, robot: int, arm: tuple[float, ...], state: ArmState | None) -> None:
+        entity = f"robots/{robot}/arm"
+        if state is None:
+            self._clear(entity)
+            return
+        limit = self.scene.deflection_m_max.get(robot, DEFLECTION_M_MAX)
+        color = deflection_color(math.hypot(arm[0], arm[1]) / limit)
+        line = [[state.latch_m, state.anchor_m]]
+        self._log(entity, self._rr.LineStrips2D(line, radii=0.02, colors=[color]))
+
+    def _log_object(self, o: ObjectState) -> None:
+        entity = f"world/objects/{o.id}"
+        if o.retired:
+            self._clear(entity)
+            return
+        x, y, th = o.pose
+        style: dict[str, Any] = {
+            "labels": [f"k={o.k} v={o.v:g}"],
+            "colors": [0x2ECC71FF if o.in_goal else 0xA0522DFF],
+        }
+        if o.shape == "disc":
+            half = [(o.size_m[0] / 2, o.size_m[0] / 2)]
+            self._log(entity, self._rr.Ellipses2D(centers=[(x, y)], half_sizes=half, **style))
+            return
+        hl, hw = o.size_m[0] / 2, o.size_m[1] / 2
+        c, s = math.cos(th), math.sin(th)
+        corners = [(-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw), (-hl, -hw)]
+        outline = [(x + c * a - s * b, y + s * a + c * b) for a, b in corners]
+        self._log(entity, self._rr.LineStrips2D([outline], radii=0.02, **style))
+
+    # -- a robot's half ---------------------------------------------------------------------
+
+    def robot_frame(
+        self,
+        t_s: float,
+        robot: int,
+        role: str,
+        outbox: Sequence[PeerMessage],
+        poses: Mapping[int, Point],
+        *,
+        utility: float | None = None,
+        path: Sequence[Point] | None = None,
+        lost_from: Sequence[tuple[int, str]] = (),
+    ) -> None:
+        """What robot `robot` knows at t_s: role, what it sent and lost, utility, plan.
+
+        `poses` places the arrows: every robot's (x, y) that is known (the team's, in bench
+        mode; its own and its peers' broadcast estimates, in a robot process).
+        """
+        if not self.enabled:
+            return
+        self._rec.set_time(TIMELINE, duration=t_s)
+        rr, shown, base = self._rr, self._shown.setdefault(robot, _Shown()), f"robots/{robot}"
+        if role != shown.role:
+            shown.role = role
+            self._log(f"{base}/role", rr.StateChange(state=[role]))
+            label = [f"{robot} {role}"]
+            self._log(
+                f"{base}/body", rr.Points2D.from_fields(colors=[role_color(role)], labels=label)
+            )
+        if utility is not None:
+            self._log(f"{base}/utility", rr.Scalars([utility]))
+        sent = sent_marks(robot, outbox, sorted(poses))
+        lost = lost_marks(robot, lost_from)
+        shown.sent = self._arrows(f"{base}/messages", sent, poses, shown.sent)
+        shown.lost = self._arrows(f"{base}/lost", lost, poses, shown.lost)
+        for mark in [*sent, *lost]:
+            if mark.label != "ack":
+                self._log(f"{base}/log", rr.TextLog(mark.text()))
+        shown.path = self._path(f"{base}/path", path, shown.path)
+
+    def _arrows(
+        self, entity: str, marks: Sequence[Mark], poses: Mapping[int, Point], shown: bool
+    ) -> bool:
+        """Arrows from senders to receivers, or a clear once there are none; True if shown."""
+        if not marks:
+            if shown:
+                self._clear(entity)
+            return False
+        origins = [poses.get(m.src, (0.0, 0.0)) for m in marks]
+        ends = [poses.get(m.dst, o) for m, o in zip(marks, origins, strict=True)]
+        arrows = self._rr.Arrows2D(
+            origins=origins,
+            vectors=[(b[0] - a[0], b[1] - a[1]) for a, b in zip(origins, ends, strict=True)],
+            labels=[m.label for m in marks],
+            colors=[m.color for m in marks],
+            radii=0.02,
+        )
+        self._log(entity, arrows)
+        return True
+
+    def _path(self, entity: str, path: Sequence[Point] | None, shown: bool) -> bool:
+        if not path:
+            if shown:
+                self._clear(entity)
+            return False
+        self._log(entity, self._rr.LineStrips2D([list(path)], colors=[0x1F3A93FF]))
+        return True
+
+    # -- bench mode -------------------------------------------------------------------------
+
+    def on_tick(
+        self,
+        snapshot: Snapshot,
+        results: Sequence[StepResult],
+        bench: Bench,
+        obs: Mapping[int, Observation],
+    ) -> None:
+        """One bench tick: the world's frame, then every robot's (the hook of world_run.run)."""
+        if not self.enabled:
+            return
+        self.world_frame(snapshot)
+        poses = {r.id: (r.pose[0], r.pose[1]) for r in snapshot.robots}
+        lost = self._losses.new_losses(bench.netem)
+        for (robot, engine), result in zip(bench.engines.items(), results, strict=True):
+            self.robot_frame(
+                snapshot.t_s,
+                robot,
+                engine.mode,
+                result.outbox,
+                poses,
+                utility=self.scene.utility(engine, obs.get(robot)),
+                path=self.scene.planned_path(engine, obs.get(robot)),
+                lost_from=lost.get(robot, ()),
+            )
+
+
+@contextlib.contextmanager
+def recording(
+    sinks: Sinks, scenario: Scenario | None = None, *, recording_id: str | None = None
+) -> Iterator[Recorder | None]:
+    """A recorder for these sinks (None when none is asked), closed on exit, SIGTERM and SIGINT."""
+    if not sinks.any():
+        yield None
+        return
+    scene = None if scenario is None else scene_of(scenario)
+    recorder = Recorder(sinks, recording_id=recording_id, scene=scene)
+    restore = flush_on_signals(recorder)
+    try:
+        yield recorder
+    finally:
+        recorder.close()
+        restore()

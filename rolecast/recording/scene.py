@@ -1,0 +1,142 @@
+"""What a recording shows, as plain data: colours, message marks, losses, the leader's plan.
+
+Nothing here imports rerun; `rolecast.recording.recorder` turns these into rerun archetypes. Robot
+process shells can use these helpers to feed a recorder in team mode, as the bench does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, NamedTuple
+
+from rolecast.experiments.plots import ROLE_COLORS
+from wire.messages import BROADCAST, Ack, Event
+
+if TYPE_CHECKING:
+    from agent.engine import RoleEngine
+    from netem.net import Netem
+    from rolecast.tasks.base import Binding
+    from scenarios.schema import Scenario
+    from wire.body import Observation
+    from wire.messages import PeerMessage
+
+Point = tuple[float, float]
+DEFLECTION_M_MAX = 0.10  # the schema's default arm limit
+MESSAGE_COLORS = {
+    "offer": 0xF39C12FF,
+    "request": 0x8E44ADFF,
+    "accept": 0x27AE60FF,
+    "confirm": 0x2E86C1FF,
+    "pass": 0x95A5A6FF,
+    "decline": 0xC0392BFF,
+    "docked": 0x16A085FF,
+    "ack": 0xD5D8DCFF,
+    "loss": 0xE74C3CFF,
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What a recorder knows of the robots beyond a snapshot (sensing range, arm limit), and
+    the task's binding, which says what else to draw (a robot's utility, a leader's plan)."""
+
+    sensing_m: Mapping[int, float] = field(default_factory=dict)
+    deflection_m_max: Mapping[int, float] = field(default_factory=dict)
+    task: Binding | None = None
+
+    def utility(self, engine: RoleEngine, obs: Observation | None) -> float | None:
+        """The robot's utility μ, if its task has one."""
+        return None if self.task is None else self.task.utility(engine, obs)
+
+    def planned_path(self, engine: RoleEngine, obs: Observation | None) -> list[Point] | None:
+        """The path the task draws for the robot, if any."""
+        return None if self.task is None else self.task.planned_path(engine, obs)
+
+
+def scene_of(sc: Scenario) -> Scene:
+    """The robots' sensing radii and arm limits from a scenario, and its task's binding."""
+    from rolecast.tasks.registry import TASKS
+
+    return Scene(
+        {r.id: sc.robot_type(r).sensing_radius_m for r in sc.robots},
+        {r.id: sc.arm_of(r).deflection_m_max for r in sc.robots},
+        TASKS.get(sc.task.kind) if sc.task is not None else None,
+    )
+
+
+def role_color(role: str) -> int:
+    """A role's RGBA colour: the figures' colour, else a stable hashed one."""
+    if role in ROLE_COLORS:
+        return (int(ROLE_COLORS[role].lstrip("#"), 16) << 8) | 0xFF
+    digest = hashlib.blake2b(role.encode(), digest_size=3).digest()
+    return (int.from_bytes(digest, "big") << 8) | 0xFF
+
+
+def deflection_color(ratio: float) -> tuple[int, int, int]:
+    """An arm's colour: green at rest, yellow at half its limit, red at the limit."""
+    r = max(0.0, min(1.0, ratio))
+    return (round(255 * min(1.0, 2 * r)), round(255 * min(1.0, 2 * (1 - r))), 60)
+
+
+def forward_speed(pose: tuple[float, float, float], vel: tuple[float, float, float]) -> float:
+    """Velocity along the heading (the paper's linear velocity), m/s."""
+    return vel[0] * math.cos(pose[2]) + vel[1] * math.sin(pose[2])
+
+
+class Mark(NamedTuple):
+    """A message drawn as an arrow from its sender to one receiver."""
+
+    src: int
+    dst: int
+    label: str
+
+    @property
+    def color(self) -> int:
+        """The colour of the message's kind."""
+        return MESSAGE_COLORS.get(self.label.split(":")[0], 0xFFFFFFFF)
+
+    def text(self) -> str:
+        """One line for the message log."""
+        return f"{self.src} → {'all' if self.dst == BROADCAST else self.dst}: {self.label}"
+
+
+def sent_marks(robot: int, outbox: Sequence[PeerMessage], team: Sequence[int]) -> list[Mark]:
+    """Every event and ack in an outbox (not state broadcasts); broadcasts fan out to the team."""
+    marks: list[Mark] = []
+    for msg in outbox:
+        if type(msg) is Event:
+            reason = msg.data.get("reason")
+            label = msg.name if reason is None else f"{msg.name}:{reason}"
+            dests = [r for r in team if r != robot] if msg.dest == BROADCAST else [msg.dest]
+            marks += [Mark(robot, d, label) for d in dests]
+        elif type(msg) is Ack:
+            marks.append(Mark(robot, msg.dest, "ack"))
+    return marks
+
+
+def lost_marks(robot: int, lost_from: Sequence[tuple[int, str]]) -> list[Mark]:
+    """Arrows from the senders of what robot's links lost: (sender, message kind)."""
+    return [Mark(src, robot, f"loss:{kind}") for src, kind in lost_from]
+
+
+class LossWatch:
+    """Which events and acks the lossy links dropped since the last look (state is not shown)."""
+
+    def __init__(self) -> None:
+        self._dropped: dict[tuple[int, int, str], int] = {}
+
+    def new_losses(self, netem: Netem) -> dict[int, list[tuple[int, str]]]:
+        """By receiver: [(sender, kind)] for every drop since the previous call."""
+        out: dict[int, list[tuple[int, str]]] = {}
+        for key, counters in netem.counters().items():
+            src, dst, kind = key
+            if kind == "state":
+                continue
+            fresh = counters.dropped - self._dropped.get(key, 0)
+            if fresh > 0:
+                out.setdefault(dst, []).extend([(src, kind)] * fresh)
+            self._dropped[key] = counters.dropped
+        return out

@@ -1,0 +1,1 @@
+"""Task bindings: the base class, one module per task, and the registry."""

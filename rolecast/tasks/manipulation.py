@@ -1,0 +1,126 @@
+"""The manipulation task's binding (paper §5): per-robot parameters from a scenario, the end
+condition (the box's centre in the goal), the exchange-message figures and the leader's plan
+for recordings."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from agent.engine import RoleEngine
+from agent.spec import EngineSpec
+from agent.tasks import manipulation
+from agent.tasks.manipulation import flows
+from rolecast.tasks.base import Binding, Point, RunOptions
+from scenarios.schema import BoxObject, CarriedObject, Drive, Scenario
+from wire.body import Observation
+from world.sim import WorldSim
+
+
+def _box(sc: Scenario, params: dict[str, Any]) -> CarriedObject:
+    want = params.get("object")
+    for obj in sc.objects:
+        if want is None or obj.id == want:
+            return obj
+    raise ValueError(f"task.params.object: no object with id {want}")
+
+
+def _anchors_world(obj: CarriedObject, robots: int) -> list[Point]:
+    x, y, th = obj.pose
+    c, s = math.cos(th), math.sin(th)
+    local = list(obj.anchors_m)
+    if not local:
+        half = obj.size_m[0] / 2 if isinstance(obj, BoxObject) else obj.radius_m
+        local = [
+            (half * math.cos(a), half * math.sin(a))
+            for a in (2 * math.pi * i / robots for i in range(robots))
+        ]
+    return [(x + c * ax - s * ay, y + s * ax + c * ay) for ax, ay in local]
+
+
+def dock_points(sc: Scenario, obj: CarriedObject) -> dict[int, Point]:
+    """Each robot's docking position: outside its anchor (nearest free one, in id order)."""
+    anchors = _anchors_world(obj, len(sc.robots))
+    free = list(range(len(anchors)))
+    out: dict[int, Point] = {}
+    for robot in sorted(sc.robots, key=lambda r: r.id):
+        if not free:
+            raise ValueError(f"objects[{obj.id}].anchors_m: fewer anchors than robots")
+        rx, ry = robot.pose[0], robot.pose[1]
+        j = min(free, key=lambda k: (math.hypot(anchors[k][0] - rx, anchors[k][1] - ry), k))
+        free.remove(j)
+        ax, ay = anchors[j]
+        dx, dy = ax - obj.pose[0], ay - obj.pose[1]
+        norm = math.hypot(dx, dy) or 1.0
+        rtype = sc.robot_type(robot)
+        reach = rtype.diameter_m / 2 + sc.arm_of(robot).rest_length_m * 0.5
+        out[robot.id] = (ax + dx / norm * reach, ay + dy / norm * reach)
+    return out
+
+
+def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
+    """The parameters every robot's manipulation engine gets (the same for all)."""
+    given = dict(sc.task.params) if sc.task is not None else {}
+    given.update({k: v for k, v in overrides.items() if v is not None})
+    obj = _box(sc, given)
+    docks = dock_points(sc, obj)
+    if sc.goal is None:
+        raise ValueError("goal: the manipulation task needs a goal")
+    types = {r.id: sc.robot_type(r) for r in sc.robots}
+    params: dict[str, Any] = {
+        "comm": "explicit",
+        "dock_order": "together",
+        **given,
+        "team": sorted(types),
+        "box": obj.id,
+        "goal": (*sc.goal.min_m, *sc.goal.max_m),
+        "dock_xy": docks,
+        "offsets": {r: (x - obj.pose[0], y - obj.pose[1]) for r, (x, y) in docks.items()},
+        "holonomic": {r: t.drive is Drive.HOLONOMIC for r, t in types.items()},
+        "sensing_m": {r: t.sensing_radius_m for r, t in types.items()},
+        "turn_radius_m": {r: t.turn_radius_m_min for r, t in types.items()},
+        "heading0_rad": obj.pose[2],
+    }
+    params.pop("object", None)
+    return params
+
+
+class ManipulationBinding(Binding):
+    """Paper §5: a team carries one box to the goal."""
+
+    automaton = manipulation
+    exclusive = ("Lead",)
+    mirrored = ()  # its hooks read params and counters only
+
+    def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]:
+        """Every robot's manipulation engine, as data."""
+        params = engine_params(sc, {"comm": opts.comm, **opts.params})
+        team = params["team"]
+        return {r: self.spec(r, team, params, opts.seed, manipulation.initial_mode) for r in team}
+
+    def attach(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> None:
+        """End the run once the box's centre is in the goal."""
+        box = int(next(iter(engines.values())).params["box"])
+        world.add_monitor(lambda view: "completed" if box in view.objects_in_goal() else None)
+
+    def summary(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> dict[str, Any]:
+        """Which communication mode ran, and how many role-exchange messages it sent."""
+        sent: dict[str, int] = {}
+        for engine in engines.values():
+            for name, count in engine.sent_by_name.items():
+                sent[name] = sent.get(name, 0) + count
+        return {
+            "comm": next(iter(engines.values())).params.get("comm"),
+            "exchange_messages": sum(sent.get(n, 0) for n in manipulation.EXCHANGE_MESSAGES),
+            "messages_by_name": dict(sorted(sent.items())),
+        }
+
+    def planned_path(self, engine: RoleEngine, obs: Observation | None) -> list[Point] | None:
+        """The leader's plan for the box centre (from the box), as its Lead flow plans it."""
+        if obs is None or engine.mode != "Lead":
+            return None
+        view = self.view_of(engine, obs)
+        box = flows.box_seen(view)
+        start = (box.x, box.y) if box is not None else (obs.pose[0], obs.pose[1])
+        return [start, *flows.box_path(view)]

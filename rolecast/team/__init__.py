@@ -1,0 +1,1 @@
+"""Team mode: the launcher, the processes' composition, the router and the run summary."""
