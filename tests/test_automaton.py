@@ -51,7 +51,7 @@ def test_a_valid_two_role_automaton_builds() -> None:
         ),
         (
             [Mode("A"), Mode("B", terminal=True), Mode("C", terminal=True)],
-            [Edge("A", "B", A, 1, name="e1"), Edge("A", "C", R, 1, name="e2")],
+            [Edge("A", "B", A, priority=1, name="e1"), Edge("A", "C", R, priority=1, name="e2")],
             "",
             "edge 'e2': priority 1 duplicates edge 'e1' out of mode 'A'",
         ),
@@ -77,7 +77,7 @@ def test_a_valid_two_role_automaton_builds() -> None:
         ),
         (
             [Mode("A"), Mode("B", terminal=True)],
-            [Edge("A", "A", X), Edge("A", "B", A, 1)],
+            [Edge("A", "A", X), Edge("A", "B", A, priority=1)],
             "",
             "declare it kind=EdgeKind.SELF",
         ),
@@ -191,7 +191,7 @@ def test_product_finds_two_leaders_in_an_unsafe_handover() -> None:
         [
             Edge("Lead", "Lead", S, emits=("offer",), send=lambda v: []),
             Edge("Follow", "Lead", X, receive="offer"),
-            Edge("Lead", "Idle", A, 1),
+            Edge("Lead", "Idle", A, priority=1),
             Edge("Idle", "Follow", A),
         ],
     )

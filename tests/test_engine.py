@@ -72,9 +72,9 @@ def test_one_discrete_transition_per_step_highest_priority_first() -> None:
         "chain",
         [Mode("A"), Mode("B"), Mode("C", terminal=True), Mode("D", terminal=True)],
         [
-            Edge("A", "D", A, 1, always, name="low"),
-            Edge("A", "B", A, 5, always, name="high"),
-            Edge("B", "C", A, 0, always),
+            Edge("A", "D", A, priority=1, guard=always, name="low"),
+            Edge("A", "B", A, priority=5, guard=always, name="high"),
+            Edge("B", "C", A, priority=0, guard=always),
         ],
     )
     e = engine(a)
@@ -94,9 +94,9 @@ def test_outer_mode_edges_win_over_inner_ones() -> None:
             Mode("Done", terminal=True),
         ],
         [
-            Edge("L", "F", X, 99, always),
-            Edge("F", "L", X, 0, always),
-            Edge("T", "Done", A, 0, always),
+            Edge("L", "F", X, priority=99, guard=always),
+            Edge("F", "L", X, priority=0, guard=always),
+            Edge("T", "Done", A, priority=0, guard=always),
         ],
     )
     e = engine(a)
@@ -124,8 +124,8 @@ def test_entry_exit_actions_run_in_order_and_resets_assign() -> None:
             Mode("Done", terminal=True, on_entry=mark("enter Done")),
         ],
         [
-            Edge("L", "F", X, 1, always, reset=lambda v: {"m": 7}),
-            Edge("F", "Done", A, 0, always),
+            Edge("L", "F", X, priority=1, guard=always, reset=lambda v: {"m": 7}),
+            Edge("F", "Done", A, priority=0, guard=always),
         ],
         [Variable("n", 0), Variable("m", 0)],
     )
@@ -169,7 +169,7 @@ def test_receive_edge_consumes_its_message_and_sees_it() -> None:
     a = Automaton(
         "recv",
         [Mode("Follow"), Mode("Lead", terminal=True)],
-        [Edge("Follow", "Lead", X, 0, from_two, "handover")],
+        [Edge("Follow", "Lead", X, priority=0, guard=from_two, receive="handover")],
     )
     e = engine(a)
     e.step(0.0, None, [event(3, "handover")])
@@ -197,8 +197,8 @@ def test_self_transition_receives_and_sends_without_changing_mode() -> None:
         "self",
         [Mode("A"), Mode("B", terminal=True)],
         [
-            Edge("A", "A", S, 1, receive="ping", send=echo, emits=("pong",)),
-            Edge("A", "B", A, 0, receive="stop"),
+            Edge("A", "A", S, priority=1, receive="ping", send=echo, emits=("pong",)),
+            Edge("A", "B", A, priority=0, receive="stop"),
         ],
     )
     e = engine(a)

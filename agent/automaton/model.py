@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from random import Random  # seeded instances only; never the module-level generator
 from types import MappingProxyType
-from typing import Any
+from typing import Any, cast
 
 from wire.body import NO_OBJECT
 from wire.messages import BROADCAST, Event, Scalar, State
@@ -107,6 +107,21 @@ class View:
         self.peers: Mapping[int, State] = MappingProxyType({})
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
 
+    # Typed reads of the automaton's variables. A variable keeps the type of its declared
+    # initial value (resets assign values of that type), so these only tell the type checker.
+
+    def int_var(self, name: str) -> int:
+        """An int variable's value."""
+        return cast(int, self.vars[name])
+
+    def float_var(self, name: str) -> float:
+        """A float variable's value (timers included)."""
+        return cast(float, self.vars[name])
+
+    def tuple_var(self, name: str) -> tuple[Any, ...]:
+        """A tuple variable's value."""
+        return cast(tuple[Any, ...], self.vars[name])
+
 
 Guard = Callable[[View], bool]
 Flow = Callable[[View], Actuation]
@@ -151,11 +166,13 @@ class Mode:
 
 @dataclass(frozen=True, slots=True)
 class Edge:
-    """A control switch from `source` to `target` (equal for a self-transition)."""
+    """A control switch from `source` to `target` (equal for a self-transition); everything
+    after ``kind`` is by keyword, so a table of edges reads as one row per edge."""
 
     source: str
     target: str
     kind: EdgeKind
+    _: KW_ONLY
     priority: int = 0
     guard: Guard | None = None
     receive: str | None = None

@@ -115,7 +115,15 @@ def build() -> Automaton:
         Mode("Accept", doc="accepted an offer; waits for the confirm"),
     ]
     ignore = [
-        Edge(m, m, EdgeKind.SELF, 10 + i, _stale, "offer", name=f"stale_offer_{m}")
+        Edge(
+            m,
+            m,
+            EdgeKind.SELF,
+            priority=10 + i,
+            guard=_stale,
+            receive="offer",
+            name=f"stale_offer_{m}",
+        )
         for i, m in enumerate(("Follow", "Lead", "Wait", "Accept"))
     ]
     edges = [
@@ -123,8 +131,8 @@ def build() -> Automaton:
             "Lead",
             "Wait",
             EdgeKind.EXCHANGE,
-            1,
-            _held_long_enough,
+            priority=1,
+            guard=_held_long_enough,
             reset=_offered,
             send=_offer,
             emits=("offer",),
@@ -134,9 +142,9 @@ def build() -> Automaton:
             "Wait",
             "Follow",
             EdgeKind.EXCHANGE,
-            1,
-            _matches_offered,
-            "accept",
+            priority=1,
+            guard=_matches_offered,
+            receive="accept",
             reset=lambda v: {"term": _msg_term(v)},
             send=_confirm,
             emits=("confirm",),
@@ -146,15 +154,23 @@ def build() -> Automaton:
             "Follow",
             "Accept",
             EdgeKind.EXCHANGE,
-            1,
-            _newer_than_known,
-            "offer",
+            priority=1,
+            guard=_newer_than_known,
+            receive="offer",
             reset=_take_msg_term,
             send=_accept,
             emits=("accept",),
             name="take_offer",
         ),
-        Edge("Accept", "Lead", EdgeKind.EXCHANGE, 1, _matches_pending, "confirm", name="confirmed"),
+        Edge(
+            "Accept",
+            "Lead",
+            EdgeKind.EXCHANGE,
+            priority=1,
+            guard=_matches_pending,
+            receive="confirm",
+            name="confirmed",
+        ),
         *ignore,
     ]
     variables = [

@@ -143,24 +143,18 @@ def build() -> Automaton:
 def _every_role() -> list[Edge]:
     s = SEARCH
     return [
-        Edge(s, s, S, 20, None, "offer", c.hear_offer, c.send_volunteer, ("volunteer",),
-             "hear_offer"),
-        Edge(s, s, S, 21, c.may_arbitrate, "claim", c.arbitrate, c.answer_claim,
-             ("granted", "taken"), "arbitrate"),
-        Edge(s, s, S, 22, None, "unclaim", c.release, name="release_claim"),
-        Edge(s, s, S, 23, None, "taken", c.taken, c.send_taken, ("volunteer", "claim"),
-             "claim_taken"),
-        Edge(s, s, S, 24, _not(t.volunteer_ok), "volunteer", send=c.decline,
-             emits=("decline",), name="stale_volunteer"),
-        Edge(s, s, S, 25, _not(t.recruit_ok), "recruit", send=c.resign_stale,
-             emits=("resign",), name="stale_recruit"),
-        Edge(s, s, S, 26, _not(c.granted_ok), "granted", send=c.unclaim_stale,
-             emits=("unclaim",), name="stale_granted"),
-        Edge(s, s, S, 27, _not(c.decline_ok), "decline", c.clear_vol, name="stale_decline"),
-        Edge(s, s, S, 28, _not(t.resign_ok), "resign", name="stale_resign"),
-        Edge(s, s, S, 29, _not(t.attached_ok), "attached", name="stale_attached"),
-        Edge(s, s, S, 30, _not(t.go_ok), "go", name="stale_go"),
-        Edge(s, s, S, 31, _not(t.hold_ok), "hold", name="stale_hold"),
+        Edge(s, s, S, priority=20, guard=None, receive="offer", reset=c.hear_offer, send=c.send_volunteer, emits=("volunteer",), name="hear_offer"),
+        Edge(s, s, S, priority=21, guard=c.may_arbitrate, receive="claim", reset=c.arbitrate, send=c.answer_claim, emits=("granted", "taken"), name="arbitrate"),
+        Edge(s, s, S, priority=22, guard=None, receive="unclaim", reset=c.release, name="release_claim"),
+        Edge(s, s, S, priority=23, guard=None, receive="taken", reset=c.taken, send=c.send_taken, emits=("volunteer", "claim"), name="claim_taken"),
+        Edge(s, s, S, priority=24, guard=_not(t.volunteer_ok), receive="volunteer", send=c.decline, emits=("decline",), name="stale_volunteer"),
+        Edge(s, s, S, priority=25, guard=_not(t.recruit_ok), receive="recruit", send=c.resign_stale, emits=("resign",), name="stale_recruit"),
+        Edge(s, s, S, priority=26, guard=_not(c.granted_ok), receive="granted", send=c.unclaim_stale, emits=("unclaim",), name="stale_granted"),
+        Edge(s, s, S, priority=27, guard=_not(c.decline_ok), receive="decline", reset=c.clear_vol, name="stale_decline"),
+        Edge(s, s, S, priority=28, guard=_not(t.resign_ok), receive="resign", name="stale_resign"),
+        Edge(s, s, S, priority=29, guard=_not(t.attached_ok), receive="attached", name="stale_attached"),
+        Edge(s, s, S, priority=30, guard=_not(t.go_ok), receive="go", name="stale_go"),
+        Edge(s, s, S, priority=31, guard=_not(t.hold_ok), receive="hold", name="stale_hold"),
         *_lost_peers(),
     ]  # fmt: skip
 
@@ -174,89 +168,69 @@ def _lost_peers() -> list[Edge]:
     """Every role: forget a lost peer, drop its messages, arbitrate for it (see above)."""
     s = SEARCH
     return [
-        Edge(s, s, S, 32, _not(c.may_arbitrate), "claim", c.defer_claim, name="defer_claim"),
-        Edge(s, s, S, 33, None, "reclaim", c.register, name="register"),
-        Edge(s, s, S, 34, c.deferred_due, reset=c.answer_deferred, send=c.send_deferred,
-             emits=("granted", "taken"), name="answer_deferred"),
-        Edge(s, s, S, 35, None, c.PEER_LOST, c.note_lost, c.send_lost, ("reclaim", "claim"),
-             "peer_lost"),
-        *(Edge(s, s, S, 40 + i, c.from_lost, m, name=f"from_lost_{m}")
+        Edge(s, s, S, priority=32, guard=_not(c.may_arbitrate), receive="claim", reset=c.defer_claim, name="defer_claim"),
+        Edge(s, s, S, priority=33, guard=None, receive="reclaim", reset=c.register, name="register"),
+        Edge(s, s, S, priority=34, guard=c.deferred_due, reset=c.answer_deferred, send=c.send_deferred, emits=("granted", "taken"), name="answer_deferred"),
+        Edge(s, s, S, priority=35, guard=None, receive=c.PEER_LOST, reset=c.note_lost, send=c.send_lost, emits=("reclaim", "claim"), name="peer_lost"),
+        *(Edge(s, s, S, priority=40 + i, guard=c.from_lost, receive=m, name=f"from_lost_{m}")
           for i, m in enumerate(MESSAGES)),
     ]  # fmt: skip
 
 
 def _explore_claim() -> list[Edge]:
     return [
-        Edge(EXPLORE, APPROACH, R, 5, t.recruit_ok, "recruit", t.take_recruit, name="recruited"),
-        Edge(EXPLORE, LEAD, A, 4, c.found_free, reset=t.lead_local, name="found_free"),
-        Edge(EXPLORE, CLAIM, A, 3, c.found_other, reset=c.start_claim, send=c.send_claim,
-             emits=("claim", "volunteer"), name="found"),
-        Edge(EXPLORE, EXPLORE, S, 2, c.forget_due, reset=c.forget, name="forget"),
-        Edge(EXPLORE, EXPLORE, S, 1, c.turn_due, reset=c.turn, name="turn"),
-        Edge(CLAIM, LEAD, A, 7, t.claim_here_free, reset=t.lead_here, name="lead_here"),
-        Edge(CLAIM, CLAIM, S, 6, t.claim_here_taken, reset=t.join_here, send=c.send_join,
-             emits=("volunteer",), name="join_here"),
-        Edge(CLAIM, LEAD, A, 5, c.granted_ok, "granted", t.lead_granted, name="granted"),
-        Edge(CLAIM, APPROACH, A, 4, t.recruit_ok, "recruit", t.take_recruit, name="joined"),
-        Edge(CLAIM, EXPLORE, A, 3, c.decline_ok, "decline", c.give_up, name="refused"),
-        Edge(CLAIM, EXPLORE, A, 2, c.claim_over, reset=c.give_up, name="gave_up"),
+        Edge(EXPLORE, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, name="recruited"),
+        Edge(EXPLORE, LEAD, A, priority=4, guard=c.found_free, reset=t.lead_local, name="found_free"),
+        Edge(EXPLORE, CLAIM, A, priority=3, guard=c.found_other, reset=c.start_claim, send=c.send_claim, emits=("claim", "volunteer"), name="found"),
+        Edge(EXPLORE, EXPLORE, S, priority=2, guard=c.forget_due, reset=c.forget, name="forget"),
+        Edge(EXPLORE, EXPLORE, S, priority=1, guard=c.turn_due, reset=c.turn, name="turn"),
+        Edge(CLAIM, LEAD, A, priority=7, guard=t.claim_here_free, reset=t.lead_here, name="lead_here"),
+        Edge(CLAIM, CLAIM, S, priority=6, guard=t.claim_here_taken, reset=t.join_here, send=c.send_join, emits=("volunteer",), name="join_here"),
+        Edge(CLAIM, LEAD, A, priority=5, guard=c.granted_ok, receive="granted", reset=t.lead_granted, name="granted"),
+        Edge(CLAIM, APPROACH, A, priority=4, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, name="joined"),
+        Edge(CLAIM, EXPLORE, A, priority=3, guard=c.decline_ok, receive="decline", reset=c.give_up, name="refused"),
+        Edge(CLAIM, EXPLORE, A, priority=2, guard=c.claim_over, reset=c.give_up, name="gave_up"),
     ]  # fmt: skip
 
 
 def _lead() -> list[Edge]:
     return [
-        Edge(LEAD, LEAD, S, 7, t.member_lost, reset=t.drop_lost, name="member_lost"),
-        Edge(LEAD, TRANSPORT, A, 6, t.team_ready, reset=t.start_transport,
-             send=t.send_team("go"), emits=("go",), name="carry"),
-        Edge(LEAD, APPROACH, R, 5, t.recruit_ok, "recruit", t.leave_lead, t.send_unclaim,
-             ("unclaim",), "lead_recruited"),
-        Edge(LEAD, LEAD, S, 4, t.hire_due, reset=t.hire, send=t.send_hire,
-             emits=("recruit", "decline", "offer"), name="hire"),
-        Edge(LEAD, LEAD, S, 3, t.offer_due, reset=t.offered, send=t.offer, emits=("offer",),
-             name="offer"),
-        Edge(LEAD, LEAD, S, 10, t.volunteer_ok, "volunteer", t.bid, t.bid_refused,
-             ("decline",), "bid"),
-        Edge(LEAD, LEAD, S, 11, t.resign_ok, "resign", t.drop, name="resigned"),
-        Edge(LEAD, LEAD, S, 12, t.attached_ok, "attached", t.count_attached, name="attached"),
+        Edge(LEAD, LEAD, S, priority=7, guard=t.member_lost, reset=t.drop_lost, name="member_lost"),
+        Edge(LEAD, TRANSPORT, A, priority=6, guard=t.team_ready, reset=t.start_transport, send=t.send_team("go"), emits=("go",), name="carry"),
+        Edge(LEAD, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.leave_lead, send=t.send_unclaim, emits=("unclaim",), name="lead_recruited"),
+        Edge(LEAD, LEAD, S, priority=4, guard=t.hire_due, reset=t.hire, send=t.send_hire, emits=("recruit", "decline", "offer"), name="hire"),
+        Edge(LEAD, LEAD, S, priority=3, guard=t.offer_due, reset=t.offered, send=t.offer, emits=("offer",), name="offer"),
+        Edge(LEAD, LEAD, S, priority=10, guard=t.volunteer_ok, receive="volunteer", reset=t.bid, send=t.bid_refused, emits=("decline",), name="bid"),
+        Edge(LEAD, LEAD, S, priority=11, guard=t.resign_ok, receive="resign", reset=t.drop, name="resigned"),
+        Edge(LEAD, LEAD, S, priority=12, guard=t.attached_ok, receive="attached", reset=t.count_attached, name="attached"),
     ]  # fmt: skip
 
 
 def _committed() -> list[Edge]:
     resign = ("resign",)
     return [
-        Edge(COMMITTED, EXPLORE, A, 1, t.leader_lost, reset=t.release_lost, name="leader_lost"),
-        Edge(APPROACH, COMMITTED, R, 10, t.recruit_ok, "recruit", t.take_recruit,
-             t.resign_prev, resign, "approach_other"),
-        Edge(APPROACH, LEAD, R, 6, c.granted_ok, "granted", t.lead_granted, t.resign_prev,
-             resign, "lead_found"),
-        Edge(APPROACH, LEAD, R, 5, t.better_free, reset=t.lead_local, send=t.resign_prev,
-             emits=resign, name="lead_found_free"),
-        Edge(APPROACH, ATTACH, A, 4, t.target_sensed, name="sensed"),
-        Edge(APPROACH, APPROACH, S, 2, t.better_remote, reset=t.claim_better,
-             send=c.send_claim_msg, emits=("claim",), name="try_lead"),
-        Edge(ATTACH, TRANSPORT, A, 6, t.go_ok, "go", t.go, name="go"),
-        Edge(ATTACH, APPROACH, R, 5, t.recruit_ok, "recruit", t.take_recruit, t.resign_prev,
-             resign, "attach_recruited"),
-        Edge(ATTACH, ATTACH, S, 3, t.report_due, reset=t.reported, send=t.report,
-             emits=("attached",), name="report"),
-        Edge(ATTACH, EXPLORE, A, 2, t.no_room, reset=t.quit_object, send=t.resign_prev,
-             emits=resign, name="no_room"),
+        Edge(COMMITTED, EXPLORE, A, priority=1, guard=t.leader_lost, reset=t.release_lost, name="leader_lost"),
+        Edge(APPROACH, COMMITTED, R, priority=10, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, send=t.resign_prev, emits=resign, name="approach_other"),
+        Edge(APPROACH, LEAD, R, priority=6, guard=c.granted_ok, receive="granted", reset=t.lead_granted, send=t.resign_prev, emits=resign, name="lead_found"),
+        Edge(APPROACH, LEAD, R, priority=5, guard=t.better_free, reset=t.lead_local, send=t.resign_prev, emits=resign, name="lead_found_free"),
+        Edge(APPROACH, ATTACH, A, priority=4, guard=t.target_sensed, name="sensed"),
+        Edge(APPROACH, APPROACH, S, priority=2, guard=t.better_remote, reset=t.claim_better, send=c.send_claim_msg, emits=("claim",), name="try_lead"),
+        Edge(ATTACH, TRANSPORT, A, priority=6, guard=t.go_ok, receive="go", reset=t.go, name="go"),
+        Edge(ATTACH, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, send=t.resign_prev, emits=resign, name="attach_recruited"),
+        Edge(ATTACH, ATTACH, S, priority=3, guard=t.report_due, reset=t.reported, send=t.report, emits=("attached",), name="report"),
+        Edge(ATTACH, EXPLORE, A, priority=2, guard=t.no_room, reset=t.quit_object, send=t.resign_prev, emits=resign, name="no_room"),
     ]  # fmt: skip
 
 
 def _transport() -> list[Edge]:
     return [
-        Edge(TRANSPORT, EXPLORE, A, 6, t.delivered, reset=t.free, name="delivered"),
-        Edge(TRANSPORT, LEAD, A, 5, t.resign_ok, "resign", t.abort, t.send_team("hold"),
-             ("hold",), "abort"),
-        Edge(TRANSPORT, ATTACH, A, 4, t.hold_ok, "hold", t.held, name="hold"),
-        Edge(TRANSPORT, TRANSPORT, S, 3, t.watch_due, reset=t.watch, name="watch"),
-        Edge(TRANSPORT, EXPLORE, A, 2, t.cannot_latch, reset=t.quit_object, send=t.resign_prev,
-             emits=("resign",), name="cannot_latch"),
-        Edge(TRANSPORT, LEAD, A, 1, t.carrier_lost, reset=t.halt, send=t.send_team("hold"),
-             emits=("hold",), name="carrier_lost"),
-        Edge(TRANSPORT, EXPLORE, A, 0, t.leader_lost, reset=t.release_lost,
-             name="leader_lost_carry"),
+        Edge(TRANSPORT, EXPLORE, A, priority=6, guard=t.delivered, reset=t.free, name="delivered"),
+        Edge(TRANSPORT, LEAD, A, priority=5, guard=t.resign_ok, receive="resign", reset=t.abort, send=t.send_team("hold"), emits=("hold",), name="abort"),
+        Edge(TRANSPORT, ATTACH, A, priority=4, guard=t.hold_ok, receive="hold", reset=t.held, name="hold"),
+        Edge(TRANSPORT, TRANSPORT, S, priority=3, guard=t.watch_due, reset=t.watch, name="watch"),
+        Edge(TRANSPORT, EXPLORE, A, priority=2, guard=t.cannot_latch, reset=t.quit_object, send=t.resign_prev, emits=("resign",), name="cannot_latch"),
+        Edge(TRANSPORT, LEAD, A, priority=1, guard=t.carrier_lost, reset=t.halt, send=t.send_team("hold"), emits=("hold",), name="carrier_lost"),
+        Edge(TRANSPORT, EXPLORE, A, priority=0, guard=t.leader_lost, reset=t.release_lost, name="leader_lost_carry"),
     ]  # fmt: skip
 
 
