@@ -124,3 +124,6 @@ class ManipulationBinding(Binding):
         box = flows.box_seen(view)
         start = (box.x, box.y) if box is not None else (obs.pose[0], obs.pose[1])
         return [start, *flows.box_path(view)]
+
+
+BINDING = ManipulationBinding()

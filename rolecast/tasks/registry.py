@@ -1,23 +1,33 @@
-"""The registered tasks: one line each. A scenario's ``task.kind`` names one of them."""
+"""The registered tasks, one line each: a module of `rolecast.tasks` whose ``BINDING`` is the
+task's `Binding`. A scenario's ``task.kind`` names one of them."""
 
 from __future__ import annotations
 
+import importlib
 from types import ModuleType
 
 from agent.tasks import relay
 from rolecast.tasks.base import Binding
-from rolecast.tasks.manipulation import ManipulationBinding
-from rolecast.tasks.search import SearchBinding
 from scenarios.schema import Scenario
 
-TASKS: dict[str, Binding] = {
-    b.name: b
-    for b in (
-        ManipulationBinding(),
-        SearchBinding(),
-    )
-}
+MODULES = (
+    "rolecast.tasks.manipulation",
+    "rolecast.tasks.search",
+)
 EXAMPLES: tuple[ModuleType, ...] = (relay,)  # automata without a world (`rolecast run relay`)
+
+
+def _load(modules: tuple[str, ...]) -> dict[str, Binding]:
+    found: dict[str, Binding] = {}
+    for name in modules:
+        binding = importlib.import_module(name).BINDING
+        if not isinstance(binding, Binding):
+            raise TypeError(f"{name}.BINDING is a {type(binding).__name__}, not a Binding")
+        found[binding.name] = binding
+    return found
+
+
+TASKS: dict[str, Binding] = _load(MODULES)
 
 
 def binding_for(sc: Scenario) -> Binding:

@@ -344,3 +344,6 @@ def _deliveries(log: SearchLog) -> list[str]:
         if obj in when and t_s > when[obj] and mode in OBJECT_ROLES and mode != TRANSPORT:
             problems.append(f"robot {r} took object {obj} at {t_s:.1f} s, after its delivery")
     return problems
+
+
+BINDING = SearchBinding()
