@@ -298,3 +298,38 @@ def test_view_names_a_missing_file_or_a_missing_display_in_one_line(
     headless = CliRunner().invoke(app, ["view", str(rrd)])
     assert headless.exit_code == 1
     assert headless.stderr.count("\n") == 1 and "no display" in headless.stderr
+
+
+def _scalars(path: Path, entity: str) -> list[float]:
+    values: list[float] = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith("Scalars:scalars"):
+                for cell in batch.column(name).to_pylist():
+                    values.extend(cell or [])
+    return values
+
+
+def test_search_recording_has_every_robots_utility_as_the_task_computes_it(
+    tmp_path: Path,
+) -> None:
+    """The binding's utility hook: μ per robot per tick, in [0, 1], 1 while carrying."""
+    from rolecast.recording.recorder import recording
+
+    rrd = tmp_path / "search.rrd"
+    sc = load_scenario(ROOT / "scenarios" / "search" / "small.toml")
+    with recording(Sinks(path=rrd), sc) as rec:
+        done = run(sc, RunOptions(seed=2, duration_s_max=60.0), recorder=rec)
+    ticks = round(done.summary["sim_time_s"] / (sc.dt_s * sc.sense_every_steps))
+    carried = set()
+    for robot in done.bench.engines:
+        mu = _scalars(rrd, f"/robots/{robot}/utility")
+        assert len(mu) == ticks, robot
+        assert all(0.0 <= m <= 1.0 for m in mu), robot
+        if max(mu) == 1.0:
+            carried.add(robot)
+        assert len(set(mu)) > 1, f"robot {robot}: utility never changed"
+    assert carried, "some robot carried an object (μ = 1 in Transport) within 60 s"

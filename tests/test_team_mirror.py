@@ -25,7 +25,7 @@ from agent.tasks.search.automaton import COMMITTED
 from agent.tasks.search.flows import APPROACH, ATTACH, CLAIM, EXPLORE, LEAD, OBJECT_ROLES
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
-from rolecast.sim.seeds import child_seed
+from rolecast.seeds import child_seed
 from rolecast.tasks.base import RunOptions
 from rolecast.tasks.registry import TASKS
 from rolecast.tasks.search import SearchBinding, _waits, check_safety

@@ -14,8 +14,8 @@ from agent.liveness import Liveness, heartbeat_deadline_s
 from agent.process import HOLD_MAX_S, _due
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
+from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
-from rolecast.sim.seeds import child_seed
 from rolecast.tasks.base import RunOptions
 from rolecast.tasks.registry import binding_for
 from scenarios import load_scenario

@@ -11,6 +11,7 @@ compliant arm in the robot's frame and its rate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -38,13 +39,10 @@ def body_event(name: str, obj: int) -> str:
     return f"{name}:{obj}"
 
 
-def parse_body_event(event: str) -> tuple[str, int]:
-    """(name, object id) of a body event string; object id NO_OBJECT if it names none."""
-    name, _, obj = event.partition(":")
-    try:
-        return name, int(obj)
-    except ValueError:
-        return name, NO_OBJECT
+def forward_speed(pose: tuple[float, float, float], vel: tuple[float, float, float]) -> float:
+    """Velocity along the heading (the paper's linear velocity), m/s, from a world-frame pose
+    and velocity as observations and snapshots carry them."""
+    return vel[0] * math.cos(pose[2]) + vel[1] * math.sin(pose[2])
 
 
 def check_seen(name: str, items: tuple[object, ...], kind: type) -> None:
@@ -158,6 +156,3 @@ class Command:
         check_header(self.sender, self.seq, self.t_s)
         check_vector("u", self.u, 3)
         check_id("grasp", self.grasp, allow_broadcast=True)
-
-
-BodyMessage = Observation | Command

@@ -23,11 +23,6 @@ class PaceStats:
     late: int = 0
     lag_max_s: float = 0.0
 
-    @property
-    def late_rate(self) -> float:
-        """Fraction of steps that started late."""
-        return self.late / self.steps if self.steps else 0.0
-
 
 class Pacer:
     """The deadlines of one loop, and its record of lateness."""

@@ -24,37 +24,20 @@ itself holds no state and can be drawn, composed and analysed without running an
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import KW_ONLY, dataclass, field
 from random import Random  # seeded instances only; never the module-level generator
 from types import MappingProxyType
 from typing import Any, cast
 
+from agent.automaton.kinds import AutomatonError as AutomatonError
+from agent.automaton.kinds import EdgeKind as EdgeKind
+from agent.automaton.kinds import VarKind as VarKind
+from agent.automaton.validate import validate
 from wire.body import NO_OBJECT
 from wire.messages import BROADCAST, Event, Scalar, State
 
 Value = bool | int | float | str | tuple[float, ...] | None
-
-
-class AutomatonError(ValueError):
-    """An automaton declaration is inconsistent; the message names the mode or edge."""
-
-
-class EdgeKind(enum.Enum):
-    """How an edge changes roles (paper §3.1), or a self-transition."""
-
-    ALLOCATION = "allocation"
-    REALLOCATION = "reallocation"
-    EXCHANGE = "exchange"
-    SELF = "self"
-
-
-class VarKind(enum.Enum):
-    """Discrete variables change only by resets; continuous ones also by their rate."""
-
-    DISCRETE = "discrete"
-    CONTINUOUS = "continuous"
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,8 +220,6 @@ class Automaton:
         return tuple(m.name for m in self.modes.values() if m.exclusive)
 
     def _validate(self) -> None:
-        from agent.automaton.validate import validate
-
         validate(self)
 
 

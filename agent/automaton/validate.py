@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from agent.automaton.model import AutomatonError, EdgeKind
+from agent.automaton.kinds import AutomatonError, EdgeKind
 
 if TYPE_CHECKING:
     from agent.automaton.model import Automaton

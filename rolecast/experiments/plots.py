@@ -11,6 +11,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from rolecast.recording.scene import ROLE_COLORS
+
 # Two-sided 95% Student t quantiles for small degrees of freedom; 1.96 beyond.
 _T95 = {
     1: 12.71,
@@ -28,20 +30,6 @@ _T95 = {
     20: 2.09,
     25: 2.06,
     30: 2.04,
-}
-ROLE_COLORS = {
-    "Dock": "#bbbbbb",
-    "Docked": "#dddddd",
-    "Lead": "#1f3a93",
-    "Follow": "#7fb3d5",
-    "Accept": "#a9cce3",
-    "Wait": "#f5b041",
-    "Done": "#82e0aa",
-    "Explore": "#f2f2f2",
-    "AttachLead": "#d7bde2",
-    "Attach": "#af7ac5",
-    "Approach": "#f9e79f",
-    "Transport": "#1f3a93",
 }
 SERIES_COLORS = {"explicit": "#c0392b", "implicit": "#2471a3"}
 

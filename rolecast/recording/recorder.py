@@ -41,15 +41,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rolecast.experiments.plots import ROLE_COLORS
+import numpy as np
+
 from rolecast.recording.scene import (
     DEFLECTION_M_MAX,
+    ROLE_COLORS,
     LossWatch,
     Mark,
     Point,
     Scene,
     deflection_color,
-    forward_speed,
     lost_marks,
     role_color,
     scene_of,
@@ -66,6 +67,7 @@ from rolecast.recording.tools import (
     rerun_binary,
     viewer_problem,
 )
+from wire.body import forward_speed
 
 if TYPE_CHECKING:
     from agent.engine import StepResult
@@ -266,8 +268,9 @@ class Recorder:
                 mins=[(x0, y0)], sizes=[(x1 - x0, y1 - y0)], labels=["goal"], colors=[0x2ECC71FF]
             )
             self._log("world/goal", goal, static=True)
-        roles = sorted(ROLE_COLORS)
-        config = rr.StateConfiguration(values=roles, colors=[role_color(r) for r in roles])
+        roles = sorted({*ROLE_COLORS, *self.scene.roles()})
+        colors = np.array([role_color(r) for r in roles], dtype=np.uint32)
+        config = rr.StateConfiguration(values=roles, colors=colors)
         robots = sorted(r.id for r in snap.robots)
         for robot in robots:
             self._log(f"robots/{robot}/role", config, static=True)
@@ -398,7 +401,7 @@ class Recorder:
             origins=origins,
             vectors=[(b[0] - a[0], b[1] - a[1]) for a, b in zip(origins, ends, strict=True)],
             labels=[m.label for m in marks],
-            colors=[m.color for m in marks],
+            colors=np.array([m.color for m in marks], dtype=np.uint32),  # 3 ints: not RGB
             radii=0.02,
         )
         self._log(entity, arrows)

@@ -7,12 +7,10 @@ process shells can use these helpers to feed a recorder in team mode, as the ben
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
-from rolecast.experiments.plots import ROLE_COLORS
 from wire.messages import BROADCAST, Ack, Event
 
 if TYPE_CHECKING:
@@ -25,6 +23,21 @@ if TYPE_CHECKING:
 
 Point = tuple[float, float]
 DEFLECTION_M_MAX = 0.10  # the schema's default arm limit
+# Role colours shared by recordings and figures; other roles get a stable hashed colour.
+ROLE_COLORS = {
+    "Dock": "#bbbbbb",
+    "Docked": "#dddddd",
+    "Lead": "#1f3a93",
+    "Follow": "#7fb3d5",
+    "Accept": "#a9cce3",
+    "Wait": "#f5b041",
+    "Done": "#82e0aa",
+    "Explore": "#f2f2f2",
+    "AttachLead": "#d7bde2",
+    "Attach": "#af7ac5",
+    "Approach": "#f9e79f",
+    "Transport": "#1f3a93",
+}
 MESSAGE_COLORS = {
     "offer": 0xF39C12FF,
     "request": 0x8E44ADFF,
@@ -55,6 +68,10 @@ class Scene:
         """The path the task draws for the robot, if any."""
         return None if self.task is None else self.task.planned_path(engine, obs)
 
+    def roles(self) -> tuple[str, ...]:
+        """The task's modes (every role a robot can be in), none without a task."""
+        return () if self.task is None else tuple(self.task.automaton.build().modes)
+
 
 def scene_of(sc: Scenario) -> Scene:
     """The robots' sensing radii and arm limits from a scenario, and its task's binding."""
@@ -79,11 +96,6 @@ def deflection_color(ratio: float) -> tuple[int, int, int]:
     """An arm's colour: green at rest, yellow at half its limit, red at the limit."""
     r = max(0.0, min(1.0, ratio))
     return (round(255 * min(1.0, 2 * r)), round(255 * min(1.0, 2 * (1 - r))), 60)
-
-
-def forward_speed(pose: tuple[float, float, float], vel: tuple[float, float, float]) -> float:
-    """Velocity along the heading (the paper's linear velocity), m/s."""
-    return vel[0] * math.cos(pose[2]) + vel[1] * math.sin(pose[2])
 
 
 class Mark(NamedTuple):

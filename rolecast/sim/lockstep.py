@@ -9,7 +9,7 @@ layer that team mode puts in front of Zenoh.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from agent.engine import RoleEngine, StepResult
@@ -124,8 +124,3 @@ class Bench:
     def modes(self) -> dict[int, str]:
         """Each robot's current role."""
         return {r: e.mode for r, e in self.engines.items()}
-
-
-def peers_of(robots: Sequence[int]) -> tuple[int, ...]:
-    """The team's ids in a stable order."""
-    return tuple(sorted(robots))

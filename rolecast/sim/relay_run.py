@@ -9,8 +9,8 @@ from agent.engine import RoleEngine
 from agent.tasks import relay
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
+from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench, BenchResult
-from rolecast.sim.seeds import child_seed
 from rolecast.sim.trace import exclusive_overlaps
 
 

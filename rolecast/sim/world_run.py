@@ -30,15 +30,14 @@ from agent.automaton.model import EdgeKind
 from agent.engine import RoleEngine, StepResult
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
-from rolecast.recording.scene import forward_speed
+from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
-from rolecast.sim.seeds import child_seed
 from rolecast.sim.trace import exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
 from rolecast.tasks.registry import binding_for
 from scenarios.load import load_scenario
 from scenarios.schema import Scenario
-from wire.body import EVENT_GRASP_BROKEN, NO_OBJECT, Command, Observation
+from wire.body import EVENT_GRASP_BROKEN, NO_OBJECT, Command, Observation, forward_speed
 from wire.messages import Event, Scalar
 from world.sim import WorldSim
 from world.snapshot import Snapshot

@@ -21,7 +21,7 @@ from typing import Any
 from agent.automaton.model import Value, View
 from agent.engine import RoleEngine
 from agent.spec import EngineSpec, build_all
-from rolecast.sim.seeds import child_seed
+from rolecast.seeds import child_seed
 from scenarios.schema import Scenario
 from wire.body import Observation
 from world.sim import WorldSim

@@ -25,7 +25,7 @@ from agent.process import HEARTBEAT_PERIOD_S, RobotConfig, run_robot
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.recording.team import default_recording_id, recorder_for, robot_hook
-from rolecast.sim.seeds import child_seed
+from rolecast.seeds import child_seed
 from rolecast.tasks.base import Binding, RunOptions
 from rolecast.tasks.registry import binding_for
 from rolecast.team.summary import Collector, summarize

@@ -18,7 +18,7 @@ async def serve(listen: Sequence[str], connect: Sequence[str]) -> None:
     """Route for the team until a signal arrives; ZENOH_CONFIG overrides the settings."""
     config_file = os.environ.get("ZENOH_CONFIG") or None
     router = await asyncio.wait_for(
-        run_router(listen, connect=connect, config_file=config_file), 15
+        run_router(listen, connect=connect, config_file=config_file), OPEN_TIMEOUT_S
     )
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
