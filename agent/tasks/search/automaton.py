@@ -87,8 +87,9 @@ Reallocations (dashed in the paper's Fig. 12): Explore→Approach, Attach→Appr
 AttachLead→Approach (only with nobody committed; it remembers its object), Approach→AttachLead,
 and Approach(j1)→Approach(j2): ``approach_other``, an edge from Approach to its parent
 ``Committed``, which re-enters Approach with the new object. Utility, f(d) and α:
-`agent.tasks.search.flows`. Guards and actions: `agent.tasks.search.claims` (claims, discovery,
-offers) and `agent.tasks.search.team` (leading, commitments, carrying).
+`agent.tasks.search.flows`. Guards and actions: `agent.tasks.search.claims` (finding and
+claiming objects, arbitration, what every role answers) and `agent.tasks.search.teamwork`
+(recruiting, commitments, carrying).
 """
 
 from __future__ import annotations
@@ -97,11 +98,125 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from agent.automaton.model import Automaton, Edge, EdgeKind, Effect, Mode, Value, Variable, View
-from agent.tasks.search import claims as c
-from agent.tasks.search import flows as f
-from agent.tasks.search import team as t
-from agent.tasks.search.flows import APPROACH, ATTACH, CLAIM, EXPLORE, LEAD, TRANSPORT
+from agent.automaton.model import (
+    Automaton,
+    Edge,
+    EdgeKind,
+    Effect,
+    Guard,
+    Mode,
+    Reset,
+    Send,
+    Value,
+    Variable,
+    View,
+)
+from agent.tasks.search.claims import (
+    NONE,
+    PEER_LOST,
+    answer_claim,
+    answer_deferred,
+    arbitrate,
+    claim_over,
+    clear_vol,
+    decline,
+    decline_ok,
+    defer_claim,
+    deferred_due,
+    forget,
+    forget_due,
+    found_free,
+    found_other,
+    from_lost,
+    give_up,
+    granted_ok,
+    hear_offer,
+    may_arbitrate,
+    note_lost,
+    register,
+    release,
+    resign_stale,
+    send_claim,
+    send_claim_msg,
+    send_deferred,
+    send_join,
+    send_lost,
+    send_taken,
+    send_volunteer,
+    start_claim,
+    taken,
+    turn,
+    turn_due,
+    unclaim_stale,
+)
+from agent.tasks.search.flows import (
+    APPROACH,
+    ATTACH,
+    CLAIM,
+    EXPLORE,
+    LEAD,
+    TRANSPORT,
+    approach_flow,
+    attach_flow,
+    claim_flow,
+    explore_flow,
+    transport_flow,
+)
+from agent.tasks.search.teamwork import (
+    abort,
+    attached_ok,
+    better_free,
+    better_remote,
+    bid,
+    bid_refused,
+    cannot_latch,
+    carrier_lost,
+    claim_better,
+    claim_here_free,
+    claim_here_taken,
+    count_attached,
+    delivered,
+    drop,
+    drop_lost,
+    free,
+    go,
+    go_ok,
+    halt,
+    held,
+    hire,
+    hire_due,
+    hold_ok,
+    join_here,
+    lead_granted,
+    lead_here,
+    lead_local,
+    leader_lost,
+    leave_lead,
+    member_lost,
+    no_room,
+    offer,
+    offer_due,
+    offered,
+    quit_object,
+    recruit_ok,
+    release_lost,
+    report,
+    report_due,
+    reported,
+    resign_ok,
+    resign_prev,
+    send_hire,
+    send_team,
+    send_unclaim,
+    start_carry,
+    start_transport,
+    take_recruit,
+    target_sensed,
+    team_ready,
+    volunteer_ok,
+    watch,
+    watch_due,
+)
 from wire.body import NO_OBJECT
 
 NAME = "search"
@@ -110,7 +225,9 @@ COMMITTED = "Committed"
 A, R, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.SELF
 
 
-def _not(pred: Callable[[View], bool]) -> Callable[[View], bool]:
+def _not(pred: Guard) -> Guard:
+    """The guard that holds when `pred` does not (a stale handler's)."""
+
     def guard(view: View) -> bool:
         return not pred(view)
 
@@ -124,118 +241,204 @@ def _enter(name: str) -> Callable[[View], Effect]:
     return action
 
 
-def build() -> Automaton:
-    """The search-and-transport automaton: paper Figure 12, with Claim for arbitration."""
-    modes = [
-        Mode(SEARCH, initial=EXPLORE, doc="every role; hears offers, arbitrates claims"),
-        Mode(EXPLORE, f.explore_flow, parent=SEARCH, on_entry=_enter(EXPLORE), doc="wander"),
-        Mode(CLAIM, f.claim_flow, parent=SEARCH, on_entry=_enter(CLAIM), doc="found one"),
-        Mode(LEAD, f.attach_flow, parent=SEARCH, on_entry=_enter(LEAD), doc="recruit"),
-        Mode(COMMITTED, parent=SEARCH, initial=APPROACH, doc="committed to a leader"),
-        Mode(APPROACH, f.approach_flow, parent=COMMITTED, on_entry=_enter(APPROACH), doc="go"),
-        Mode(ATTACH, f.attach_flow, parent=COMMITTED, on_entry=_enter(ATTACH), doc="wait"),
-        Mode(TRANSPORT, f.transport_flow, parent=SEARCH, on_entry=t.start_carry, doc="carry"),
-    ]
-    edges = [*_every_role(), *_explore_claim(), *_lead(), *_committed(), *_transport()]
-    return Automaton(NAME, modes, edges, _variables(), SEARCH, __doc__ or "")
+# -- the edges -----------------------------------------------------------------------------------
+# A table per source mode (Search's in two), one row per edge; build() lists them in this order,
+# which is the automaton's edge list. A row holds Edge's fields after the source, in Edge's
+# order: target, k (the kind: A allocation, R reallocation, S self-transition), priority (the
+# edges out of a mode are tried highest first), guard, the message received, reset, send and
+# name; its emits are those of its send (EMITS). Search's rows are its self-transitions (target
+# Search, kind S), so they start at the priority.
 
+Row = tuple[str, EdgeKind, int, Guard | None, str | None, Reset | None, Send | None, str]
+Loop = tuple[int, Guard | None, str | None, Reset | None, Send | None, str]
 
-def _every_role() -> list[Edge]:
-    s = SEARCH
-    return [
-        Edge(s, s, S, priority=20, guard=None, receive="offer", reset=c.hear_offer, send=c.send_volunteer, emits=("volunteer",), name="hear_offer"),
-        Edge(s, s, S, priority=21, guard=c.may_arbitrate, receive="claim", reset=c.arbitrate, send=c.answer_claim, emits=("granted", "taken"), name="arbitrate"),
-        Edge(s, s, S, priority=22, guard=None, receive="unclaim", reset=c.release, name="release_claim"),
-        Edge(s, s, S, priority=23, guard=None, receive="taken", reset=c.taken, send=c.send_taken, emits=("volunteer", "claim"), name="claim_taken"),
-        Edge(s, s, S, priority=24, guard=_not(t.volunteer_ok), receive="volunteer", send=c.decline, emits=("decline",), name="stale_volunteer"),
-        Edge(s, s, S, priority=25, guard=_not(t.recruit_ok), receive="recruit", send=c.resign_stale, emits=("resign",), name="stale_recruit"),
-        Edge(s, s, S, priority=26, guard=_not(c.granted_ok), receive="granted", send=c.unclaim_stale, emits=("unclaim",), name="stale_granted"),
-        Edge(s, s, S, priority=27, guard=_not(c.decline_ok), receive="decline", reset=c.clear_vol, name="stale_decline"),
-        Edge(s, s, S, priority=28, guard=_not(t.resign_ok), receive="resign", name="stale_resign"),
-        Edge(s, s, S, priority=29, guard=_not(t.attached_ok), receive="attached", name="stale_attached"),
-        Edge(s, s, S, priority=30, guard=_not(t.go_ok), receive="go", name="stale_go"),
-        Edge(s, s, S, priority=31, guard=_not(t.hold_ok), receive="hold", name="stale_hold"),
-        *_lost_peers(),
-    ]  # fmt: skip
+SEND_GO, SEND_HOLD = send_team("go"), send_team("hold")
 
+# What each send sends: the emits of every edge with that send.
+EMITS: Mapping[Send, tuple[str, ...]] = {
+    send_volunteer: ("volunteer",),
+    answer_claim: ("granted", "taken"),
+    send_taken: ("volunteer", "claim"),
+    decline: ("decline",),
+    resign_stale: ("resign",),
+    unclaim_stale: ("unclaim",),
+    send_deferred: ("granted", "taken"),
+    send_lost: ("reclaim", "claim"),
+    send_claim: ("claim", "volunteer"),
+    send_join: ("volunteer",),
+    SEND_GO: ("go",),
+    send_unclaim: ("unclaim",),
+    send_hire: ("recruit", "decline", "offer"),
+    offer: ("offer",),
+    bid_refused: ("decline",),
+    resign_prev: ("resign",),
+    send_claim_msg: ("claim",),
+    report: ("attached",),
+    SEND_HOLD: ("hold",),
+}
 
 # Every message the task receives: one from a lost peer is dropped unread.
 MESSAGES = ("offer", "claim", "unclaim", "taken", "volunteer", "recruit", "granted", "decline",
             "resign", "attached", "go", "hold", "reclaim")  # fmt: skip
 
+# Every role: the messages any role must answer, and the stale ones no role takes.
+EVERY_ROLE: tuple[Loop, ...] = (
+   # prio guard               receive      reset       send            name
+    (20, None,               "offer",     hear_offer, send_volunteer, "hear_offer"),
+    (21, may_arbitrate,      "claim",     arbitrate,  answer_claim,   "arbitrate"),
+    (22, None,               "unclaim",   release,    None,           "release_claim"),
+    (23, None,               "taken",     taken,      send_taken,     "claim_taken"),
+    (24, _not(volunteer_ok), "volunteer", None,       decline,        "stale_volunteer"),
+    (25, _not(recruit_ok),   "recruit",   None,       resign_stale,   "stale_recruit"),
+    (26, _not(granted_ok),   "granted",   None,       unclaim_stale,  "stale_granted"),
+    (27, _not(decline_ok),   "decline",   clear_vol,  None,           "stale_decline"),
+    (28, _not(resign_ok),    "resign",    None,       None,           "stale_resign"),
+    (29, _not(attached_ok),  "attached",  None,       None,           "stale_attached"),
+    (30, _not(go_ok),        "go",        None,       None,           "stale_go"),
+    (31, _not(hold_ok),      "hold",      None,       None,           "stale_hold"),
+)  # fmt: skip
 
-def _lost_peers() -> list[Edge]:
-    """Every role: forget a lost peer, drop its messages, arbitrate for it (see above)."""
-    s = SEARCH
-    return [
-        Edge(s, s, S, priority=32, guard=_not(c.may_arbitrate), receive="claim", reset=c.defer_claim, name="defer_claim"),
-        Edge(s, s, S, priority=33, guard=None, receive="reclaim", reset=c.register, name="register"),
-        Edge(s, s, S, priority=34, guard=c.deferred_due, reset=c.answer_deferred, send=c.send_deferred, emits=("granted", "taken"), name="answer_deferred"),
-        Edge(s, s, S, priority=35, guard=None, receive=c.PEER_LOST, reset=c.note_lost, send=c.send_lost, emits=("reclaim", "claim"), name="peer_lost"),
-        *(Edge(s, s, S, priority=40 + i, guard=c.from_lost, receive=m, name=f"from_lost_{m}")
-          for i, m in enumerate(MESSAGES)),
-    ]  # fmt: skip
+# Every role: forget a lost peer, drop its messages (one edge per message), arbitrate for it.
+LOST_PEERS: tuple[Loop, ...] = (
+   # prio guard                receive    reset            send           name
+    (32, _not(may_arbitrate), "claim",   defer_claim,     None,          "defer_claim"),
+    (33, None,                "reclaim", register,        None,          "register"),
+    (34, deferred_due,        None,      answer_deferred, send_deferred, "answer_deferred"),
+    (35, None,                PEER_LOST, note_lost,       send_lost,     "peer_lost"),
+    *((40 + i, from_lost, m, None, None, f"from_lost_{m}") for i, m in enumerate(MESSAGES)),
+)  # fmt: skip
+
+FROM_EXPLORE: tuple[Row, ...] = (
+   # target    k  prio guard        receive    reset         send        name
+    (APPROACH, R, 5,   recruit_ok,  "recruit", take_recruit, None,       "recruited"),
+    (LEAD,     A, 4,   found_free,  None,      lead_local,   None,       "found_free"),
+    (CLAIM,    A, 3,   found_other, None,      start_claim,  send_claim, "found"),
+    (EXPLORE,  S, 2,   forget_due,  None,      forget,       None,       "forget"),
+    (EXPLORE,  S, 1,   turn_due,    None,      turn,         None,       "turn"),
+)  # fmt: skip
+
+FROM_CLAIM: tuple[Row, ...] = (
+   # target    k  prio guard             receive    reset         send       name
+    (LEAD,     A, 7,   claim_here_free,  None,      lead_here,    None,      "lead_here"),
+    (CLAIM,    S, 6,   claim_here_taken, None,      join_here,    send_join, "join_here"),
+    (LEAD,     A, 5,   granted_ok,       "granted", lead_granted, None,      "granted"),
+    (APPROACH, A, 4,   recruit_ok,       "recruit", take_recruit, None,      "joined"),
+    (EXPLORE,  A, 3,   decline_ok,       "decline", give_up,      None,      "refused"),
+    (EXPLORE,  A, 2,   claim_over,       None,      give_up,      None,      "gave_up"),
+)  # fmt: skip
+
+FROM_LEAD: tuple[Row, ...] = (
+   # target     k  prio guard         receive      reset            send          name
+    (LEAD,      S, 7,   member_lost,  None,        drop_lost,       None,         "member_lost"),
+    (TRANSPORT, A, 6,   team_ready,   None,        start_transport, SEND_GO,      "carry"),
+    (APPROACH,  R, 5,   recruit_ok,   "recruit",   leave_lead,      send_unclaim, "lead_recruited"),
+    (LEAD,      S, 4,   hire_due,     None,        hire,            send_hire,    "hire"),
+    (LEAD,      S, 3,   offer_due,    None,        offered,         offer,        "offer"),
+    (LEAD,      S, 10,  volunteer_ok, "volunteer", bid,             bid_refused,  "bid"),
+    (LEAD,      S, 11,  resign_ok,    "resign",    drop,            None,         "resigned"),
+    (LEAD,      S, 12,  attached_ok,  "attached",  count_attached,  None,         "attached"),
+)  # fmt: skip
+
+FROM_COMMITTED: tuple[Row, ...] = (
+   # target   k  prio guard        receive reset         send  name
+    (EXPLORE, A, 1,   leader_lost, None,   release_lost, None, "leader_lost"),
+)  # fmt: skip
+
+FROM_APPROACH: tuple[Row, ...] = (
+   # target     k  prio guard          receive    reset         send            name
+    (COMMITTED, R, 10,  recruit_ok,    "recruit", take_recruit, resign_prev,    "approach_other"),
+    (LEAD,      R, 6,   granted_ok,    "granted", lead_granted, resign_prev,    "lead_found"),
+    (LEAD,      R, 5,   better_free,   None,      lead_local,   resign_prev,    "lead_found_free"),
+    (ATTACH,    A, 4,   target_sensed, None,      None,         None,           "sensed"),
+    (APPROACH,  S, 2,   better_remote, None,      claim_better, send_claim_msg, "try_lead"),
+)  # fmt: skip
+
+FROM_ATTACH: tuple[Row, ...] = (
+   # target     k  prio guard       receive    reset         send         name
+    (TRANSPORT, A, 6,   go_ok,      "go",      go,           None,        "go"),
+    (APPROACH,  R, 5,   recruit_ok, "recruit", take_recruit, resign_prev, "attach_recruited"),
+    (ATTACH,    S, 3,   report_due, None,      reported,     report,      "report"),
+    (EXPLORE,   A, 2,   no_room,    None,      quit_object,  resign_prev, "no_room"),
+)  # fmt: skip
+
+FROM_TRANSPORT: tuple[Row, ...] = (
+   # target     k  prio guard         receive   reset         send         name
+    (EXPLORE,   A, 6,   delivered,    None,     free,         None,        "delivered"),
+    (LEAD,      A, 5,   resign_ok,    "resign", abort,        SEND_HOLD,   "abort"),
+    (ATTACH,    A, 4,   hold_ok,      "hold",   held,         None,        "hold"),
+    (TRANSPORT, S, 3,   watch_due,    None,     watch,        None,        "watch"),
+    (EXPLORE,   A, 2,   cannot_latch, None,     quit_object,  resign_prev, "cannot_latch"),
+    (LEAD,      A, 1,   carrier_lost, None,     halt,         SEND_HOLD,   "carrier_lost"),
+    (EXPLORE,   A, 0,   leader_lost,  None,     release_lost, None,        "leader_lost_carry"),
+)  # fmt: skip
 
 
-def _explore_claim() -> list[Edge]:
-    return [
-        Edge(EXPLORE, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, name="recruited"),
-        Edge(EXPLORE, LEAD, A, priority=4, guard=c.found_free, reset=t.lead_local, name="found_free"),
-        Edge(EXPLORE, CLAIM, A, priority=3, guard=c.found_other, reset=c.start_claim, send=c.send_claim, emits=("claim", "volunteer"), name="found"),
-        Edge(EXPLORE, EXPLORE, S, priority=2, guard=c.forget_due, reset=c.forget, name="forget"),
-        Edge(EXPLORE, EXPLORE, S, priority=1, guard=c.turn_due, reset=c.turn, name="turn"),
-        Edge(CLAIM, LEAD, A, priority=7, guard=t.claim_here_free, reset=t.lead_here, name="lead_here"),
-        Edge(CLAIM, CLAIM, S, priority=6, guard=t.claim_here_taken, reset=t.join_here, send=c.send_join, emits=("volunteer",), name="join_here"),
-        Edge(CLAIM, LEAD, A, priority=5, guard=c.granted_ok, receive="granted", reset=t.lead_granted, name="granted"),
-        Edge(CLAIM, APPROACH, A, priority=4, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, name="joined"),
-        Edge(CLAIM, EXPLORE, A, priority=3, guard=c.decline_ok, receive="decline", reset=c.give_up, name="refused"),
-        Edge(CLAIM, EXPLORE, A, priority=2, guard=c.claim_over, reset=c.give_up, name="gave_up"),
-    ]  # fmt: skip
+def build() -> Automaton:
+    """The search-and-transport automaton: paper Figure 12, with Claim for arbitration."""
+    modes = [
+        Mode(SEARCH, initial=EXPLORE, doc="every role; hears offers, arbitrates claims"),
+        Mode(EXPLORE, explore_flow, parent=SEARCH, on_entry=_enter(EXPLORE), doc="wander"),
+        Mode(CLAIM, claim_flow, parent=SEARCH, on_entry=_enter(CLAIM), doc="found one"),
+        Mode(LEAD, attach_flow, parent=SEARCH, on_entry=_enter(LEAD), doc="recruit"),
+        Mode(COMMITTED, parent=SEARCH, initial=APPROACH, doc="committed to a leader"),
+        Mode(APPROACH, approach_flow, parent=COMMITTED, on_entry=_enter(APPROACH), doc="go"),
+        Mode(ATTACH, attach_flow, parent=COMMITTED, on_entry=_enter(ATTACH), doc="wait"),
+        Mode(TRANSPORT, transport_flow, parent=SEARCH, on_entry=start_carry, doc="carry"),
+    ]
+    edges = [
+        *_loops(SEARCH, EVERY_ROLE),
+        *_loops(SEARCH, LOST_PEERS),
+        *_edges(EXPLORE, FROM_EXPLORE),
+        *_edges(CLAIM, FROM_CLAIM),
+        *_edges(LEAD, FROM_LEAD),
+        *_edges(COMMITTED, FROM_COMMITTED),
+        *_edges(APPROACH, FROM_APPROACH),
+        *_edges(ATTACH, FROM_ATTACH),
+        *_edges(TRANSPORT, FROM_TRANSPORT),
+    ]
+    return Automaton(NAME, modes, edges, _variables(), SEARCH, __doc__ or "")
 
 
-def _lead() -> list[Edge]:
-    return [
-        Edge(LEAD, LEAD, S, priority=7, guard=t.member_lost, reset=t.drop_lost, name="member_lost"),
-        Edge(LEAD, TRANSPORT, A, priority=6, guard=t.team_ready, reset=t.start_transport, send=t.send_team("go"), emits=("go",), name="carry"),
-        Edge(LEAD, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.leave_lead, send=t.send_unclaim, emits=("unclaim",), name="lead_recruited"),
-        Edge(LEAD, LEAD, S, priority=4, guard=t.hire_due, reset=t.hire, send=t.send_hire, emits=("recruit", "decline", "offer"), name="hire"),
-        Edge(LEAD, LEAD, S, priority=3, guard=t.offer_due, reset=t.offered, send=t.offer, emits=("offer",), name="offer"),
-        Edge(LEAD, LEAD, S, priority=10, guard=t.volunteer_ok, receive="volunteer", reset=t.bid, send=t.bid_refused, emits=("decline",), name="bid"),
-        Edge(LEAD, LEAD, S, priority=11, guard=t.resign_ok, receive="resign", reset=t.drop, name="resigned"),
-        Edge(LEAD, LEAD, S, priority=12, guard=t.attached_ok, receive="attached", reset=t.count_attached, name="attached"),
-    ]  # fmt: skip
+def _loops(mode: str, rows: Sequence[Loop]) -> list[Edge]:
+    """The self-transitions of `mode`, one per row."""
+    return [_edge(mode, mode, S, *row) for row in rows]
 
 
-def _committed() -> list[Edge]:
-    resign = ("resign",)
-    return [
-        Edge(COMMITTED, EXPLORE, A, priority=1, guard=t.leader_lost, reset=t.release_lost, name="leader_lost"),
-        Edge(APPROACH, COMMITTED, R, priority=10, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, send=t.resign_prev, emits=resign, name="approach_other"),
-        Edge(APPROACH, LEAD, R, priority=6, guard=c.granted_ok, receive="granted", reset=t.lead_granted, send=t.resign_prev, emits=resign, name="lead_found"),
-        Edge(APPROACH, LEAD, R, priority=5, guard=t.better_free, reset=t.lead_local, send=t.resign_prev, emits=resign, name="lead_found_free"),
-        Edge(APPROACH, ATTACH, A, priority=4, guard=t.target_sensed, name="sensed"),
-        Edge(APPROACH, APPROACH, S, priority=2, guard=t.better_remote, reset=t.claim_better, send=c.send_claim_msg, emits=("claim",), name="try_lead"),
-        Edge(ATTACH, TRANSPORT, A, priority=6, guard=t.go_ok, receive="go", reset=t.go, name="go"),
-        Edge(ATTACH, APPROACH, R, priority=5, guard=t.recruit_ok, receive="recruit", reset=t.take_recruit, send=t.resign_prev, emits=resign, name="attach_recruited"),
-        Edge(ATTACH, ATTACH, S, priority=3, guard=t.report_due, reset=t.reported, send=t.report, emits=("attached",), name="report"),
-        Edge(ATTACH, EXPLORE, A, priority=2, guard=t.no_room, reset=t.quit_object, send=t.resign_prev, emits=resign, name="no_room"),
-    ]  # fmt: skip
+def _edges(source: str, rows: Sequence[Row]) -> list[Edge]:
+    """The edges out of `source`, one per row."""
+    return [_edge(source, *row) for row in rows]
 
 
-def _transport() -> list[Edge]:
-    return [
-        Edge(TRANSPORT, EXPLORE, A, priority=6, guard=t.delivered, reset=t.free, name="delivered"),
-        Edge(TRANSPORT, LEAD, A, priority=5, guard=t.resign_ok, receive="resign", reset=t.abort, send=t.send_team("hold"), emits=("hold",), name="abort"),
-        Edge(TRANSPORT, ATTACH, A, priority=4, guard=t.hold_ok, receive="hold", reset=t.held, name="hold"),
-        Edge(TRANSPORT, TRANSPORT, S, priority=3, guard=t.watch_due, reset=t.watch, name="watch"),
-        Edge(TRANSPORT, EXPLORE, A, priority=2, guard=t.cannot_latch, reset=t.quit_object, send=t.resign_prev, emits=("resign",), name="cannot_latch"),
-        Edge(TRANSPORT, LEAD, A, priority=1, guard=t.carrier_lost, reset=t.halt, send=t.send_team("hold"), emits=("hold",), name="carrier_lost"),
-        Edge(TRANSPORT, EXPLORE, A, priority=0, guard=t.leader_lost, reset=t.release_lost, name="leader_lost_carry"),
-    ]  # fmt: skip
+def _edge(
+    source: str,
+    target: str,
+    kind: EdgeKind,
+    priority: int,
+    guard: Guard | None,
+    receive: str | None,
+    reset: Reset | None,
+    send: Send | None,
+    name: str,
+) -> Edge:
+    """One edge of a table: Edge's fields in order, its emits those of its send."""
+    emits = EMITS[send] if send is not None else ()
+    return Edge(
+        source,
+        target,
+        kind,
+        priority=priority,
+        guard=guard,
+        receive=receive,
+        reset=reset,
+        send=send,
+        emits=emits,
+        name=name,
+    )
 
 
 def _variables() -> list[Variable]:
-    """The variables; their types are fixed here (the accessors of search_flows rely on it)."""
+    """The variables. Each keeps the type of its initial value: the guards and flows read them
+    with View.int_var, float_var and tuple_var, which cast and never check."""
     ids = ["obj", "leader", "vol_obj", "vol_leader", "claim_obj", "mem_obj", "prev_obj"]
     floats = ["ox", "oy", "ov", "claim_x", "claim_y", "claim_v", "mem_x", "mem_y", "vol_mu"]
     floats += ["heading", "turn_t", "carry_x", "carry_y", "carry_t", "detour_until", "role_t"]
@@ -253,7 +456,7 @@ def _variables() -> list[Variable]:
         *(Variable(n, 0.0) for n in floats),
         *(Variable(n, 0) for n in counts),
         *(Variable(n, ()) for n in tables),
-        *(Variable(n, c.NONE) for n in times),
+        *(Variable(n, NONE) for n in times),
     ]
 
 

@@ -1,10 +1,15 @@
-"""Search task, part 1: message helpers, claims on objects, discovery, hearing offers, and
-what every role does when a peer is lost (arbiter failover included).
+"""Claims on objects, and what every role answers.
 
-Guards, resets and sends of `agent.tasks.search` (which explains the protocol), all plain
-functions of a View. Tables that a variable holds (a robot's claims as arbiter, its ignore
-list, the peers it knows are lost) are flat tuples of floats, the only sequence a variable may
-hold.
+Finding an object and claiming it (Explore's random walk and discovery, Claim); arbitrating
+claims, as the arbiter of an object (``team[j % n]``, or the next survivor); hearing offers and
+volunteering; and what every robot does when a peer is lost: forget it, and take over as
+arbiter (the failover). Also the helpers `agent.tasks.search.teamwork` builds on: reading the
+received message, composing one, and the tables a variable holds (a robot's claims as arbiter,
+its ignore list, the peers it knows are lost), flat tuples of floats, the only sequence a
+variable may hold.
+
+All are guards, resets and sends of the automaton (`agent.tasks.search.automaton`, which
+explains the protocol): plain functions of a View.
 """
 
 from __future__ import annotations
@@ -14,7 +19,6 @@ from collections.abc import Mapping
 from typing import Any
 
 from agent.automaton.model import Outgoing, Value, View
-from agent.tasks.search import flows as f
 from agent.tasks.search.flows import (
     APPROACH,
     CLAIM,
@@ -22,9 +26,14 @@ from agent.tasks.search.flows import (
     LEAD,
     TRANSPORT,
     cfg,
-    vf,
-    vi,
-    vt,
+    current_utility,
+    distance_to,
+    inward_heading,
+    near_wall_heading,
+    obs_of,
+    role,
+    seen,
+    utility,
 )
 from wire.body import NO_OBJECT, ObjectSeen
 from wire.messages import Scalar
@@ -57,11 +66,11 @@ def msg(name: str, dest: int, data: Mapping[str, Scalar], reliable: bool = True)
 def object_data(view: View, missing: int) -> dict[str, Scalar]:
     """An offer's (or a recruit's) description of this robot's object and its open slots."""
     return {
-        "j": vi(view, "obj"),
-        "x": vf(view, "ox"),
-        "y": vf(view, "oy"),
-        "k": vi(view, "ok"),
-        "v": vf(view, "ov"),
+        "j": view.int_var("obj"),
+        "x": view.float_var("ox"),
+        "y": view.float_var("oy"),
+        "k": view.int_var("ok"),
+        "v": view.float_var("ov"),
         "m": missing,
     }
 
@@ -73,7 +82,7 @@ def arbiter(view: View, obj: int) -> int:
     """The team member that arbitrates claims on `obj`: ``team[obj % n]``, or, once that one
     is lost, the next member in team order (cyclically) that this robot does not know lost."""
     team = cfg(view).team
-    lost = vt(view, "lost")
+    lost = view.tuple_var("lost")
     if not lost:
         return team[obj % len(team)]
     return arbiter_among(team, lost, obj)
@@ -92,7 +101,7 @@ def arbiter_among(team: tuple[int, ...], lost: tuple[float, ...], obj: int) -> i
 def in_grace(view: View, obj: int) -> bool:
     """This robot took over arbitration less than handover_s ago and `obj` is not one of its
     own (``team[obj % n]``): it records re-registrations of `obj` but grants no new claim."""
-    if view.now_s >= vf(view, "grace_until"):
+    if view.now_s >= view.float_var("grace_until"):
         return False
     team = cfg(view).team
     return team[obj % len(team)] != view.robot
@@ -100,13 +109,13 @@ def in_grace(view: View, obj: int) -> bool:
 
 def is_lost(view: View, robot: int) -> bool:
     """This robot has been told that `robot` is lost (it stays lost for the run)."""
-    lost = vt(view, "lost")
+    lost = view.tuple_var("lost")
     return bool(lost) and float(robot) in lost
 
 
 def table_leader(view: View, obj: int) -> int:
     """The leader this robot's arbiter table gives for `obj` (NO_OBJECT if none)."""
-    t = vt(view, "claims")
+    t = view.tuple_var("claims")
     for i in range(0, len(t), 3):
         if int(t[i]) == obj:
             return int(t[i + 1])
@@ -124,13 +133,13 @@ def without(t: tuple[float, ...], key: int, width: int) -> tuple[float, ...]:
 
 def ignored(view: View, obj: int) -> bool:
     """True while `obj` is on this robot's ignore list."""
-    t = vt(view, "ignore")
+    t = view.tuple_var("ignore")
     return any(int(t[i]) == obj and t[i + 1] > view.now_s for i in range(0, len(t), 2))
 
 
 def ignore(view: View, obj: int) -> tuple[float, ...]:
     """The ignore list with `obj` added for ignore_s (expired entries dropped)."""
-    t = vt(view, "ignore")
+    t = view.tuple_var("ignore")
     kept: list[float] = []
     for i in range(0, len(t), 2):
         if int(t[i]) != obj and t[i + 1] > view.now_s:
@@ -145,9 +154,9 @@ def ids(t: tuple[float, ...]) -> list[int]:
 
 def vol_pending(view: View) -> bool:
     """This robot stands by a volunteer it sent less than vol_timeout_s ago."""
-    if vi(view, "vol_obj") == NO_OBJECT:
+    if view.int_var("vol_obj") == NO_OBJECT:
         return False
-    return view.now_s <= vf(view, "vol_t") + cfg(view).vol_timeout_s
+    return view.now_s <= view.float_var("vol_t") + cfg(view).vol_timeout_s
 
 
 # -- finding objects -----------------------------------------------------------------------------
@@ -158,16 +167,16 @@ def candidate(view: View) -> ObjectSeen | None:
 
     A remembered object waits until the role taken instead of it is over (back in Explore).
     """
-    objects = f.obs_of(view).objects
+    objects = obs_of(view).objects
     if not objects:
         return None
     best, best_d = None, math.inf
-    own = vi(view, "obj")
-    mem = vi(view, "mem_obj") if f.role(view) != EXPLORE else NO_OBJECT
+    own = view.int_var("obj")
+    mem = view.int_var("mem_obj") if role(view) != EXPLORE else NO_OBJECT
     for o in objects:
         if o.id in (own, mem) or ignored(view, o.id):
             continue
-        d = f.distance_to(view, o.x, o.y)
+        d = distance_to(view, o.x, o.y)
         if d < best_d:
             best, best_d = o, d
     return best
@@ -204,7 +213,7 @@ def claim_of(view: View, o: ObjectSeen) -> Assign:
         "claim_k": o.k,
         "claim_v": o.v,
         "claim_t": view.now_s,
-        "claim_term": vi(view, "claim_term") + 1,
+        "claim_term": view.int_var("claim_term") + 1,
     }
 
 
@@ -229,46 +238,46 @@ def start_claim(view: View) -> Assign:
     leader = table_leader(view, o.id)
     if arbiter(view, o.id) == view.robot and leader != NO_OBJECT:  # it has a leader: join it
         assign.update(claim_obj=NO_OBJECT, vol_obj=o.id, vol_t=view.now_s, vol_leader=leader)
-    if vi(view, "mem_obj") == o.id:
+    if view.int_var("mem_obj") == o.id:
         assign["mem_obj"] = NO_OBJECT
     return assign
 
 
 def join_bid(view: View) -> float:
     """The bid of a robot that found an object with a leader: μ of attaching to it."""
-    o = f.seen(view, vi(view, "obj"))
-    d = f.distance_to(view, o.x, o.y) if o is not None else 0.0
-    return f.utility(view, vf(view, "ov"), vi(view, "ok") - 2, d)
+    o = seen(view, view.int_var("obj"))
+    d = distance_to(view, o.x, o.y) if o is not None else 0.0
+    return utility(view, view.float_var("ov"), view.int_var("ok") - 2, d)
 
 
 def send_claim(view: View) -> list[Outgoing]:
     """Claim through the arbiter; or, knowing the leader, volunteer to it."""
-    if vi(view, "claim_obj") != NO_OBJECT:
+    if view.int_var("claim_obj") != NO_OBJECT:
         return send_claim_msg(view)
-    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": join_bid(view)}
-    return [msg("volunteer", vi(view, "vol_leader"), data, reliable=False)]
+    data: dict[str, Scalar] = {"j": view.int_var("vol_obj"), "mu": join_bid(view)}
+    return [msg("volunteer", view.int_var("vol_leader"), data, reliable=False)]
 
 
 def send_claim_msg(view: View) -> list[Outgoing]:
     """The pending claim, to its object's arbiter (none when that is this robot)."""
-    obj = vi(view, "claim_obj")
+    obj = view.int_var("claim_obj")
     dest = arbiter(view, obj)
     if dest == view.robot:
         return []
-    return [msg("claim", dest, {"j": obj, "t": vi(view, "claim_term")})]
+    return [msg("claim", dest, {"j": obj, "t": view.int_var("claim_term")})]
 
 
 def claim_over(view: View) -> bool:
     """The claim or the join went unanswered for too long."""
-    if vi(view, "claim_obj") != NO_OBJECT:
-        return view.now_s > vf(view, "claim_t") + cfg(view).claim_timeout_s
+    if view.int_var("claim_obj") != NO_OBJECT:
+        return view.now_s > view.float_var("claim_t") + cfg(view).claim_timeout_s
     return not vol_pending(view)
 
 
 def give_up(view: View) -> Assign:
     """Claim → Explore: leave the object alone for a while."""
     return {
-        "ignore": ignore(view, vi(view, "obj")),
+        "ignore": ignore(view, view.int_var("obj")),
         "obj": NO_OBJECT,
         "claim_obj": NO_OBJECT,
         "vol_obj": NO_OBJECT,
@@ -278,12 +287,12 @@ def give_up(view: View) -> Assign:
 
 def forget_due(view: View) -> bool:
     """Back where the remembered object was, and it is not there (someone delivered it)."""
-    mem = vi(view, "mem_obj")
+    mem = view.int_var("mem_obj")
     if mem == NO_OBJECT:
         return False
     reach = cfg(view).sensing_m - 0.5
-    near = f.distance_to(view, vf(view, "mem_x"), vf(view, "mem_y")) < reach
-    return near and f.seen(view, mem) is None
+    near = distance_to(view, view.float_var("mem_x"), view.float_var("mem_y")) < reach
+    return near and seen(view, mem) is None
 
 
 def forget(view: View) -> Assign:
@@ -293,16 +302,16 @@ def forget(view: View) -> Assign:
 
 def turn_due(view: View) -> bool:
     """Time to redraw the random walk's heading, or a wall ahead."""
-    return view.now_s >= vf(view, "turn_t") or f.near_wall_heading(view)
+    return view.now_s >= view.float_var("turn_t") or near_wall_heading(view)
 
 
 def turn(view: View) -> Assign:
     """A new heading (inwards at a wall) and the time of the next redraw."""
     c = cfg(view)
-    if f.near_wall_heading(view):
-        heading = f.inward_heading(view)
+    if near_wall_heading(view):
+        heading = inward_heading(view)
     else:
-        heading = vf(view, "heading") + view.rng.uniform(-1.5, 1.5)
+        heading = view.float_var("heading") + view.rng.uniform(-1.5, 1.5)
     return {"heading": heading, "turn_t": view.now_s + view.rng.uniform(c.turn_s_min, c.turn_s_max)}
 
 
@@ -320,7 +329,7 @@ def arbitrate(view: View) -> Assign:
     j = int(md(view, "j"))
     if table_leader(view, j) in (NO_OBJECT, sender(view)):
         row = (float(j), float(sender(view)), float(md(view, "t")))
-        return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
+        return {"claims": (*without(view.tuple_var("claims"), j, 3), *row)}
     return {}
 
 
@@ -338,7 +347,7 @@ def defer_claim(view: View) -> Assign:
     already knows of a loss which makes this robot the arbiter. Answered by `answer_deferred`
     once this robot arbitrates the object and its grace is over."""
     j, r = int(md(view, "j")), sender(view)
-    rows = _without_claimer(vt(view, "deferred"), j, r)
+    rows = _without_claimer(view.tuple_var("deferred"), j, r)
     return {"deferred": (*rows, float(j), float(r), float(md(view, "t")))}
 
 
@@ -349,12 +358,12 @@ def register(view: View) -> Assign:
     if table_leader(view, j) not in (NO_OBJECT, sender(view)):
         return {}
     row = (float(j), float(sender(view)), float(md(view, "t")))
-    return {"claims": (*without(vt(view, "claims"), j, 3), *row)}
+    return {"claims": (*without(view.tuple_var("claims"), j, 3), *row)}
 
 
 def deferred_due(view: View) -> bool:
     """A deferred claim this robot may now answer."""
-    t = vt(view, "deferred")
+    t = view.tuple_var("deferred")
     if not t:
         return False
     for i in range(0, len(t), 3):
@@ -366,7 +375,7 @@ def deferred_due(view: View) -> bool:
 
 def answer_deferred(view: View) -> Assign:
     """Arbitrate the deferred claims now due, in the order they came (the first one wins)."""
-    t, claims = vt(view, "deferred"), vt(view, "claims")
+    t, claims = view.tuple_var("deferred"), view.tuple_var("claims")
     kept: list[float] = []
     answers: list[float] = []
     for i in range(0, len(t), 3):
@@ -387,7 +396,7 @@ def answer_deferred(view: View) -> Assign:
 
 def send_deferred(view: View) -> list[Outgoing]:
     """The answers `answer_deferred` decided on: granted, or taken naming the leader."""
-    t = vt(view, "answers")
+    t = view.tuple_var("answers")
     out = []
     for i in range(0, len(t), 4):
         j, r, term, leader = int(t[i]), int(t[i + 1]), int(t[i + 2]), int(t[i + 3])
@@ -406,7 +415,7 @@ def answer_claim(view: View) -> list[Outgoing]:
 
 def release(view: View) -> Assign:
     """Drop a claim its leader gave up, if it is still the claim of that term."""
-    j, t = int(md(view, "j")), vt(view, "claims")
+    j, t = int(md(view, "j")), view.tuple_var("claims")
     for i in range(0, len(t), 3):
         if int(t[i]) == j and int(t[i + 1]) == sender(view) and int(t[i + 2]) == md(view, "t"):
             return {"claims": t[:i] + t[i + 3 :]}
@@ -416,9 +425,9 @@ def release(view: View) -> Assign:
 def granted_ok(view: View) -> bool:
     """The grant answers this robot's pending claim."""
     return (
-        f.role(view) in (CLAIM, APPROACH)
-        and md(view, "j") == vi(view, "claim_obj")
-        and md(view, "t") == vi(view, "claim_term")
+        role(view) in (CLAIM, APPROACH)
+        and md(view, "j") == view.int_var("claim_obj")
+        and md(view, "t") == view.int_var("claim_term")
     )
 
 
@@ -429,11 +438,11 @@ def taken(view: View) -> Assign:
     again (next term), until it has and releases the lost leader's claim.
     """
     j = int(md(view, "j"))
-    if j != vi(view, "claim_obj") or md(view, "t") != vi(view, "claim_term"):
+    if j != view.int_var("claim_obj") or md(view, "t") != view.int_var("claim_term"):
         return {}
     if is_lost(view, int(md(view, "l"))):
-        return {"claim_term": vi(view, "claim_term") + 1}
-    if f.role(view) == CLAIM:
+        return {"claim_term": view.int_var("claim_term") + 1}
+    if role(view) == CLAIM:
         leader = int(md(view, "l"))
         return {"claim_obj": NO_OBJECT, "vol_obj": j, "vol_leader": leader, "vol_t": view.now_s}
     return {"claim_obj": NO_OBJECT, "ignore": ignore(view, j)}
@@ -441,8 +450,8 @@ def taken(view: View) -> Assign:
 
 def send_taken(view: View) -> list[Outgoing]:
     """After `taken`: the claim again (the leader named is lost), or the volunteer to join."""
-    if is_lost(view, int(md(view, "l"))) and md(view, "j") == vi(view, "claim_obj"):
-        if vi(view, "claim_term") == int(md(view, "t")) + 1:
+    if is_lost(view, int(md(view, "l"))) and md(view, "j") == view.int_var("claim_obj"):
+        if view.int_var("claim_term") == int(md(view, "t")) + 1:
             return send_claim_msg(view)
         return []
     return send_join(view)
@@ -450,10 +459,10 @@ def send_taken(view: View) -> list[Outgoing]:
 
 def send_join(view: View) -> list[Outgoing]:
     """A robot in Claim told the object's leader: volunteer to it."""
-    if f.role(view) != CLAIM or vf(view, "vol_t") != view.now_s:
+    if role(view) != CLAIM or view.float_var("vol_t") != view.now_s:
         return []
-    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": join_bid(view)}
-    return [msg("volunteer", vi(view, "vol_leader"), data, reliable=False)]
+    data: dict[str, Scalar] = {"j": view.int_var("vol_obj"), "mu": join_bid(view)}
+    return [msg("volunteer", view.int_var("vol_leader"), data, reliable=False)]
 
 
 def unclaim_stale(view: View) -> list[Outgoing]:
@@ -470,48 +479,48 @@ def settled(view: View) -> bool:
 
     Without it, two robots each one short of a team could swap teams for ever at τ = 0.
     """
-    return f.role(view) == EXPLORE or view.now_s >= vf(view, "role_t") + cfg(view).settle_s
+    return role(view) == EXPLORE or view.now_s >= view.float_var("role_t") + cfg(view).settle_s
 
 
 def _may_volunteer(view: View) -> bool:
-    r = f.role(view)
-    if r in (TRANSPORT, CLAIM) or (r == LEAD and vt(view, "committed")):
+    r = role(view)
+    if r in (TRANSPORT, CLAIM) or (r == LEAD and view.tuple_var("committed")):
         return False
-    return vi(view, "claim_obj") == NO_OBJECT and not vol_pending(view) and settled(view)
+    return view.int_var("claim_obj") == NO_OBJECT and not vol_pending(view) and settled(view)
 
 
 def hear_offer(view: View) -> Assign:
     """Track the own leader's open slots; volunteer when μ_new − μ_cur > τ."""
     j, m = int(md(view, "j")), int(md(view, "m"))
-    if j == vi(view, "obj"):
-        if sender(view) == vi(view, "leader") and f.role(view) != LEAD:
+    if j == view.int_var("obj"):
+        if sender(view) == view.int_var("leader") and role(view) != LEAD:
             return {"missing": m}
         return {}
     if m <= 0 or not _may_volunteer(view):
         return {}
-    d = f.distance_to(view, float(md(view, "x")), float(md(view, "y")))
-    bid = f.utility(view, float(md(view, "v")), m - 1, d)
-    if bid - f.current_utility(view) <= cfg(view).tau:
+    d = distance_to(view, float(md(view, "x")), float(md(view, "y")))
+    bid = utility(view, float(md(view, "v")), m - 1, d)
+    if bid - current_utility(view) <= cfg(view).tau:
         return {}
     return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
 
 
 def send_volunteer(view: View) -> list[Outgoing]:
     """The volunteer that hearing this offer decided on, if any."""
-    if vf(view, "vol_t") != view.now_s or vi(view, "vol_obj") != md(view, "j"):
+    if view.float_var("vol_t") != view.now_s or view.int_var("vol_obj") != md(view, "j"):
         return []
-    data: dict[str, Scalar] = {"j": vi(view, "vol_obj"), "mu": vf(view, "vol_mu")}
+    data: dict[str, Scalar] = {"j": view.int_var("vol_obj"), "mu": view.float_var("vol_mu")}
     return [msg("volunteer", sender(view), data, reliable=False)]
 
 
 def declines_mine(view: View) -> bool:
     """A decline of the volunteer this robot stands by."""
-    return md(view, "j") == vi(view, "vol_obj") and sender(view) == vi(view, "vol_leader")
+    return md(view, "j") == view.int_var("vol_obj") and sender(view) == view.int_var("vol_leader")
 
 
 def decline_ok(view: View) -> bool:
     """A decline of the volunteer a robot in Claim stands by (it ends the Claim)."""
-    return f.role(view) == CLAIM and declines_mine(view)
+    return role(view) == CLAIM and declines_mine(view)
 
 
 def clear_vol(view: View) -> Assign:
@@ -537,19 +546,32 @@ def resign_stale(view: View) -> list[Outgoing]:
 def from_lost(view: View) -> bool:
     """The received message comes from a peer this robot knows is lost: it is dropped unread
     (whatever it was sent before dying, or was still in the mailbox when the loss was told)."""
-    lost = vt(view, "lost")
+    lost = view.tuple_var("lost")
     return bool(lost) and float(sender(view)) in lost
 
 
 def leads(view: View) -> bool:
     """This robot leads its object (AttachLead, or Transport as the leader)."""
-    r = f.role(view)
-    return r == LEAD or (r == TRANSPORT and vi(view, "leader") == view.robot)
+    r = role(view)
+    return r == LEAD or (r == TRANSPORT and view.int_var("leader") == view.robot)
 
 
 def _successor(team: tuple[int, ...], lost: tuple[float, ...], robot: int) -> int:
     """Who arbitrates what `robot` arbitrated, once the robots in `lost` (with it) are gone."""
     return arbiter_among(team, lost, team.index(robot)) if robot in team else NO_OBJECT
+
+
+def _claim_afresh(view: View, obj: int) -> Assign:
+    """A claim on this robot's object `obj` made afresh (its term the next)."""
+    return {
+        "claim_obj": obj,
+        "claim_x": view.float_var("ox"),
+        "claim_y": view.float_var("oy"),
+        "claim_k": view.int_var("ok"),
+        "claim_v": view.float_var("ov"),
+        "claim_t": view.now_s,
+        "claim_term": view.int_var("claim_term") + 1,
+    }
 
 
 def note_lost(view: View) -> Assign:
@@ -561,42 +583,41 @@ def note_lost(view: View) -> Assign:
     Claim that was joining it claims the object afresh. A pending claim the lost peer was to
     answer goes to the new arbiter (`send_lost`), or stays with this robot in Claim if that is
     it (an optional claim from Approach is dropped). A leader that now arbitrates its own
-    object records its claim itself. The roles' own edges do the rest (`agent.tasks.search`).
+    object records its claim itself. The roles' own edges do the rest
+    (`agent.tasks.search.automaton`).
     """
     p = sender(view)
-    lost = vt(view, "lost")
+    lost = view.tuple_var("lost")
     if p == view.robot or float(p) in lost:
         return {}
     now_lost = (*lost, float(p))
     c = cfg(view)
-    claims = vt(view, "claims")
+    claims = view.tuple_var("claims")
     kept: list[float] = []
     for i in range(0, len(claims), 3):
         if int(claims[i + 1]) != p:
             kept.extend(claims[i : i + 3])
     assign: Assign = {
         "lost": now_lost,
-        "deferred": _without_claimer(vt(view, "deferred"), None, p),
-        "bids": without(vt(view, "bids"), p, 2),
+        "deferred": _without_claimer(view.tuple_var("deferred"), None, p),
+        "bids": without(view.tuple_var("bids"), p, 2),
     }
     if _successor(c.team, now_lost, p) == view.robot:
         assign["grace_until"] = view.now_s + c.handover_s
-    role, obj = f.role(view), vi(view, "obj")
-    if vi(view, "vol_leader") == p:
+    r, obj = role(view), view.int_var("obj")
+    if view.int_var("vol_leader") == p:
         assign.update(vol_obj=NO_OBJECT, vol_leader=NO_OBJECT)
-        if role == CLAIM and vi(view, "claim_obj") == NO_OBJECT and vi(view, "vol_obj") == obj:
-            assign.update(claim_obj=obj, claim_x=vf(view, "ox"), claim_y=vf(view, "oy"))
-            assign.update(claim_k=vi(view, "ok"), claim_v=vf(view, "ov"), claim_t=view.now_s)
-            assign["claim_term"] = vi(view, "claim_term") + 1
-    pending = vi(view, "claim_obj")
+        if r == CLAIM and view.int_var("claim_obj") == NO_OBJECT and view.int_var("vol_obj") == obj:
+            assign.update(_claim_afresh(view, obj))
+    pending = view.int_var("claim_obj")
     if pending != NO_OBJECT and arbiter_among(c.team, lost, pending) == p:
-        if role == APPROACH and arbiter_among(c.team, now_lost, pending) == view.robot:
+        if r == APPROACH and arbiter_among(c.team, now_lost, pending) == view.robot:
             assign["claim_obj"] = NO_OBJECT
         else:
             assign["claim_t"] = view.now_s
     inherit = obj != NO_OBJECT and arbiter_among(c.team, lost, obj) == p
     if inherit and leads(view) and arbiter_among(c.team, now_lost, obj) == view.robot:
-        row = (float(obj), float(view.robot), float(vi(view, "lead_term")))
+        row = (float(obj), float(view.robot), float(view.int_var("lead_term")))
         kept = [*without(tuple(kept), obj, 3), *row]
     assign["claims"] = tuple(kept)
     return assign
@@ -608,13 +629,13 @@ def send_lost(view: View) -> list[Outgoing]:
     was to answer, or one made afresh, goes to the object's arbiter now."""
     p = sender(view)
     team = cfg(view).team
-    before = tuple(x for x in vt(view, "lost") if int(x) != p)
+    before = tuple(x for x in view.tuple_var("lost") if int(x) != p)
     out: list[Outgoing] = []
-    obj = vi(view, "obj")
+    obj = view.int_var("obj")
     if leads(view) and obj != NO_OBJECT and arbiter_among(team, before, obj) == p:
         dest = arbiter(view, obj)
         if dest != view.robot:
-            out.append(msg("reclaim", dest, {"j": obj, "t": vi(view, "lead_term")}))
-    if vi(view, "claim_obj") != NO_OBJECT and vf(view, "claim_t") == view.now_s:
+            out.append(msg("reclaim", dest, {"j": obj, "t": view.int_var("lead_term")}))
+    if view.int_var("claim_obj") != NO_OBJECT and view.float_var("claim_t") == view.now_s:
         out += send_claim_msg(view)
     return out

@@ -23,8 +23,8 @@ the rise in completion time from τ ≈ 0.2 to τ ≈ 0.35); nothing else depend
 Controllers
 -----------
 Explore is a random walk (the heading is redrawn every few seconds and at walls, by an edge of
-`agent.tasks.search`). Approach, Claim and Attach are potential fields: an attraction to the
-target plus a repulsion from objects in the way, with a slide round them on the side the
+`agent.tasks.search.automaton`). Approach, Claim and Attach are potential fields: an attraction
+to the target plus a repulsion from objects in the way, with a slide round them on the side the
 target lies, so attraction and repulsion never cancel. Attach takes a free place on the rim
 (robots in sight hold the others) and waits there, arm ready. In Transport every carrier
 latches its arm, then drives the object's way to the goal plus an arm term (as the paper's
@@ -140,8 +140,10 @@ def make_config(params: Mapping[str, Any]) -> SearchConfig:
     return SearchConfig(**values)
 
 
-# -- what a guard or flow reads (every step: the variables' types are fixed by their
-# declarations in `agent.tasks.search`, so these cast instead of checking) -----------------------
+# -- what a guard or flow reads ------------------------------------------------------------------
+# Read every step, so these cast instead of checking. Variables are read with View.int_var,
+# float_var and tuple_var (their types are fixed by their declarations in
+# `agent.tasks.search.automaton`; a tuple holds robot ids, bids or a table, as floats).
 
 
 def cfg(view: View) -> SearchConfig:
@@ -152,21 +154,6 @@ def cfg(view: View) -> SearchConfig:
 def obs_of(view: View) -> Observation:
     """The current observation (this task always steps on one)."""
     return cast(Observation, view.obs)
-
-
-def vi(view: View, name: str) -> int:
-    """An int variable."""
-    return cast(int, view.vars[name])
-
-
-def vf(view: View, name: str) -> float:
-    """A float variable."""
-    return cast(float, view.vars[name])
-
-
-def vt(view: View, name: str) -> tuple[float, ...]:
-    """A tuple variable (robot ids, bids, tables, stored as floats)."""
-    return cast(tuple[float, ...], view.vars[name])
 
 
 def role(view: View) -> str:
@@ -184,10 +171,10 @@ def seen(view: View, obj: int) -> ObjectSeen | None:
 
 def target_xy(view: View) -> Point:
     """Where the robot's object is: in sight, else where it was reported."""
-    o = seen(view, vi(view, "obj"))
+    o = seen(view, view.int_var("obj"))
     if o is not None:
         return o.x, o.y
-    return vf(view, "ox"), vf(view, "oy")
+    return view.float_var("ox"), view.float_var("oy")
 
 
 def distance_to(view: View, x: float, y: float) -> float:
@@ -198,12 +185,12 @@ def distance_to(view: View, x: float, y: float) -> float:
 
 def grasping(view: View) -> bool:
     """True while the arm holds this robot's object."""
-    return bool(obs_of(view).grasping == vi(view, "obj") != NO_OBJECT)
+    return bool(obs_of(view).grasping == view.int_var("obj") != NO_OBJECT)
 
 
 def in_place(view: View) -> bool:
     """The robot's rim is within arm's reach of its object's (less the waiting gap)."""
-    o = seen(view, vi(view, "obj"))
+    o = seen(view, view.int_var("obj"))
     if o is None:
         return False
     c = cfg(view)
@@ -229,7 +216,7 @@ def current_utility(view: View) -> float:
     if r not in OBJECT_ROLES:
         return 0.0
     x, y = target_xy(view)
-    return utility(view, vf(view, "ov"), vi(view, "missing"), distance_to(view, x, y))
+    return utility(view, view.float_var("ov"), view.int_var("missing"), distance_to(view, x, y))
 
 
 # -- controllers ---------------------------------------------------------------------------------
@@ -312,10 +299,10 @@ def go_to(view: View, x: float, y: float, skip: int) -> Actuation:
 
 def explore_flow(view: View) -> Actuation:
     """Explore: a random walk on the current heading, or back to a remembered object."""
-    if vi(view, "mem_obj") != NO_OBJECT:
-        return go_to(view, vf(view, "mem_x"), vf(view, "mem_y"), NO_OBJECT)
+    if view.int_var("mem_obj") != NO_OBJECT:
+        return go_to(view, view.float_var("mem_x"), view.float_var("mem_y"), NO_OBJECT)
     c = cfg(view)
-    heading = vf(view, "heading")
+    heading = view.float_var("heading")
     pose = obs_of(view).pose
     vx, vy = math.cos(heading), math.sin(heading)
     ax, ay = _avoid(view, (pose[0], pose[1]), (vx, vy), NO_OBJECT, c.robot_radius_m)
@@ -326,12 +313,12 @@ def explore_flow(view: View) -> Actuation:
 
 def approach_flow(view: View) -> Actuation:
     """Approach: towards the offered object's reported position."""
-    return go_to(view, vf(view, "ox"), vf(view, "oy"), vi(view, "obj"))
+    return go_to(view, view.float_var("ox"), view.float_var("oy"), view.int_var("obj"))
 
 
 def claim_flow(view: View) -> Actuation:
     """Claim: close in on the object found, without touching it, while the claim settles."""
-    o = seen(view, vi(view, "obj"))
+    o = seen(view, view.int_var("obj"))
     if o is None:
         return approach_flow(view)
     c = cfg(view)
@@ -349,7 +336,7 @@ def attach_flow(view: View) -> Actuation:
 
     The arm latches only when the team carries (Transport): a waiting robot holds nothing.
     """
-    o = seen(view, vi(view, "obj"))
+    o = seen(view, view.int_var("obj"))
     if o is None:
         return approach_flow(view)
     return Actuation(_to_place(view, o, cfg(view).rim_gap_m))
@@ -405,16 +392,16 @@ def free_angle(view: View, o: ObjectSeen, want: float, ring_m: float) -> float:
 
 def transport_flow(view: View) -> Actuation:
     """Transport: latch the arm, then drive the object's way to the goal plus an arm term."""
-    obj = vi(view, "obj")
+    obj = view.int_var("obj")
     o = seen(view, obj)
     if o is None:  # shoved out of sight: back to where the object was last seen
-        return go_to(view, vf(view, "carry_x"), vf(view, "carry_y"), obj)
+        return go_to(view, view.float_var("carry_x"), view.float_var("carry_y"), obj)
     obs = obs_of(view)
     if obs.events and f"{EVENT_GRASP_BROKEN}:{obj}" in obs.events:
         return STOP  # the world re-arms an arm that broke once it is asked for nothing
     if not grasping(view):  # latch first (the arm reaches from the waiting place)
         return Actuation(STOP.u if in_place(view) else _to_place(view, o, 0.0), obj)
-    if view.now_s < vf(view, "pause_until"):  # the watchdog's pause: hold, pull nothing
+    if view.now_s < view.float_var("pause_until"):  # the watchdog's pause: hold, pull nothing
         return Actuation(grasp=obj)
     vx, vy = carry_velocity(view, o)
     cos, sin = math.cos(obs.pose[2]), math.sin(obs.pose[2])
@@ -435,8 +422,8 @@ def carry_velocity(view: View, o: ObjectSeen) -> Point:
     dx, dy = (x0 + x1) / 2.0 - o.x, (y0 + y1) / 2.0 - o.y
     dist = max(1e-6, math.hypot(dx, dy))
     hx, hy = dx / dist, dy / dist
-    if vi(view, "detour") and view.now_s < vf(view, "detour_until"):
-        turn = vi(view, "detour") * DETOUR_RAD  # the watchdog saw the carry stall
+    if view.int_var("detour") and view.now_s < view.float_var("detour_until"):
+        turn = view.int_var("detour") * DETOUR_RAD  # the watchdog saw the carry stall
         cos, sin = math.cos(turn), math.sin(turn)
         hx, hy = hx * cos - hy * sin, hx * sin + hy * cos
     r_obj = c.obj_radius_m[o.id]
@@ -455,7 +442,7 @@ def near_wall_heading(view: View) -> bool:
     margin = c.wall_margin_m
     if margin < x < w - margin and margin < y < h - margin:
         return False
-    heading = vf(view, "heading")
+    heading = view.float_var("heading")
     cx, cy = math.cos(heading), math.sin(heading)
     return (
         (x <= margin and cx < 0)
