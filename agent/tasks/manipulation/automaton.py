@@ -27,6 +27,13 @@ moves backwards for ``back_s``; a follower whose arm feels the box pushed back t
 (backing up if the other resigned, else resuming towards the goal). A robot that just gave the
 lead ignores its arm for ``implicit_cooldown_s``, longer than the backup, so the lead passes
 one way at a time.
+
+*The tables.* ``build`` declares the modes and ``_edges`` the edges, one row per edge, grouped
+by source mode (the names of the modes are `agent.tasks.manipulation.flows`'s constants). The
+engine tries the edges of the active modes outer mode first, then by priority, highest first;
+no two edges out of one mode share a priority. Lead and Follow consume late exchange messages
+alike (``_late_messages``); the edges that react to a lost robot are
+`agent.tasks.manipulation.failover`'s.
 """
 
 from __future__ import annotations
@@ -36,12 +43,14 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from agent.automaton.model import (
+    Action,
     Automaton,
     Edge,
     EdgeKind,
     Effect,
     Mode,
     Outgoing,
+    Send,
     Value,
     Variable,
     VarKind,
@@ -50,17 +59,21 @@ from agent.automaton.model import (
 )
 from agent.tasks.manipulation import failover as manip_failover
 from agent.tasks.manipulation import flows as f
+from agent.tasks.manipulation.flows import (
+    ACCEPT,
+    DOCK,
+    DOCKED,
+    DONE,
+    FOLLOW,
+    LEAD,
+    TRANSPORT,
+    WAIT,
+)
 from wire.messages import BROADCAST, Scalar
 
 NAME = "manipulation"
 A, R, X, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.EXCHANGE, EdgeKind.SELF
 EXCHANGE_MESSAGES = ("request", "offer", "accept", "pass", "confirm", "decline")
-
-
-def _i(view: View, name: str) -> int:
-    value = view.vars[name]
-    assert isinstance(value, int)
-    return value
 
 
 def _msg_term(view: View) -> int:
@@ -77,10 +90,16 @@ def _explicit(view: View) -> bool:
     return bool(f.p(view, "comm") != "implicit")
 
 
-def _reply(name: str, term_of: str = "msg") -> Any:
+def _others(view: View) -> int:
+    """How many teammates this robot has."""
+    return len(f.p(view, "team")) - 1
+
+
+def _reply(name: str) -> Send:
+    """Answer the received message's sender, reliably, with that message's term."""
+
     def send(view: View) -> list[Outgoing]:
-        term = _msg_term(view) if term_of == "msg" else _i(view, term_of)
-        return [Outgoing(name, _sender(view), term, reliable=True)]
+        return [Outgoing(name, _sender(view), _msg_term(view), reliable=True)]
 
     return send
 
@@ -101,15 +120,14 @@ def _announce_docked(view: View) -> list[Outgoing]:
 def _count_docked(view: View) -> Mapping[str, Value]:
     assert view.msg is not None
     d = float(view.msg.data.get("d", math.inf))
-    lower = _i(view, "docked_lower") + (1 if view.msg.sender < view.robot else 0)
-    assign: dict[str, Value] = {"n_docked": _i(view, "n_docked") + 1, "docked_lower": lower}
+    lower = view.int_var("docked_lower") + (1 if view.msg.sender < view.robot else 0)
+    assign: dict[str, Value] = {"n_docked": view.int_var("n_docked") + 1, "docked_lower": lower}
     assign.update(_better(view, view.msg.sender, d))
     return assign
 
 
 def _better(view: View, robot: int, d: float) -> dict[str, Value]:
-    best, best_d = _i(view, "best"), view.vars["best_d"]
-    assert isinstance(best_d, float)
+    best, best_d = view.int_var("best"), view.float_var("best_d")
     if best < 0 or (d, robot) < (best_d, best):
         return {"best": robot, "best_d": d}
     return {}
@@ -120,43 +138,60 @@ def _self_docked(view: View) -> Mapping[str, Value]:
 
 
 def _all_docked(view: View) -> bool:
-    return _i(view, "n_docked") >= len(f.p(view, "team")) - 1
+    return view.int_var("n_docked") >= _others(view)
 
 
 def _elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and _i(view, "best") == view.robot
+    return _all_docked(view) and f.holding(view) and view.int_var("best") == view.robot
 
 
 def _not_elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and _i(view, "best") != view.robot
+    return _all_docked(view) and f.holding(view) and view.int_var("best") != view.robot
+
+
+def _first_leader(view: View) -> Mapping[str, Value]:
+    return {"term": 1, "reason": "goal"}
+
+
+def _first_follower(view: View) -> Mapping[str, Value]:
+    return {"term": 1}
 
 
 # -- lead side of an exchange ------------------------------------------------------------------
 
 
-def _offer(reason: str, to: str) -> Any:
-    def send(view: View) -> list[Outgoing]:
-        if not _explicit(view):
-            return []
-        term = _i(view, "term") + 1
-        theta = f.obs_of(view).pose[2]
-        data: dict[str, Scalar] = {"reason": reason, "hx": math.cos(theta), "hy": math.sin(theta)}
-        dest = _sender(view) if to == "sender" else _i(view, "prev") if to == "prev" else BROADCAST
-        return [Outgoing("offer", dest, term, data, reliable=True)]
-
-    return send
+def _offer(view: View, reason: str, dest: int) -> list[Outgoing]:
+    """Offer term t+1 to `dest` (explicit communication only): why, and the leader's heading."""
+    if not _explicit(view):
+        return []
+    term = view.int_var("term") + 1
+    theta = f.obs_of(view).pose[2]
+    data: dict[str, Scalar] = {"reason": reason, "hx": math.cos(theta), "hy": math.sin(theta)}
+    return [Outgoing("offer", dest, term, data, reliable=True)]
 
 
-def _offered_to(count: str) -> Any:
-    def reset(view: View) -> Mapping[str, Value]:
-        n = len(f.p(view, "team")) - 1 if count == "all" else 1
-        return {"offered": _i(view, "term") + 1, "n_offer": n, "n_pass": 0}
+def _offer_requester(view: View) -> list[Outgoing]:
+    return _offer(view, "request", _sender(view))
 
-    return reset
+
+def _offer_prev(view: View) -> list[Outgoing]:
+    return _offer(view, "return", view.int_var("prev"))
+
+
+def _offer_all(view: View) -> list[Outgoing]:
+    return _offer(view, "resign", BROADCAST)
+
+
+def _offered(view: View, n_offer: int) -> dict[str, Value]:
+    return {"offered": view.int_var("term") + 1, "n_offer": n_offer, "n_pass": 0}
+
+
+def _offered_one(view: View) -> Mapping[str, Value]:
+    return _offered(view, 1)
 
 
 def _request_for_my_term(view: View) -> bool:
-    return _msg_term(view) == _i(view, "term")
+    return _msg_term(view) == view.int_var("term")
 
 
 def _stale_request(view: View) -> bool:
@@ -164,9 +199,8 @@ def _stale_request(view: View) -> bool:
 
 
 def _return_due(view: View) -> bool:
-    lead_s = view.vars["lead_s"]
-    assert isinstance(lead_s, float)
-    if (_explicit(view) and _i(view, "prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
+    lead_s = view.float_var("lead_s")
+    if (_explicit(view) and view.int_var("prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
         return False
     if view.vars["reason"] == "backup":
         return lead_s >= float(f.p(view, "backup_s"))
@@ -174,18 +208,16 @@ def _return_due(view: View) -> bool:
 
 
 def _must_resign(view: View) -> bool:
-    since = view.vars["since_return_s"]
-    assert isinstance(since, float)
-    cooldown = since >= float(f.p(view, "resign_cooldown_s"))
+    cooldown = view.float_var("since_return_s") >= float(f.p(view, "resign_cooldown_s"))
     return cooldown and view.vars["reason"] != "backup" and f.cannot_turn_in_time(view)
 
 
 def _resigning(view: View) -> Mapping[str, Value]:
-    return {**_offered_to("all")(view), **_gave_up(view)}
+    return {**_offered(view, _others(view)), **_gave_up(view)}
 
 
 def _returning(view: View) -> Mapping[str, Value]:
-    return {**_offered_to("one")(view), **_gave_up(view)}
+    return {**_offered(view, 1), **_gave_up(view)}
 
 
 def _gave_up(view: View) -> dict[str, Value]:
@@ -196,9 +228,8 @@ def _sees_takeover(view: View) -> bool:
     """Since I gave the lead away, a peer has said it leads (or waits, after leading)."""
     if not view.vars["resigned"] or view.vars["saw_lead"]:
         return False
-    since = view.vars["resigned_at_s"]
-    assert isinstance(since, float)
-    return any(s.role in ("Lead", "Wait") and s.t_s > since for s in view.peers.values())
+    since = view.float_var("resigned_at_s")
+    return any(s.role in (LEAD, WAIT) and s.t_s > since for s in view.peers.values())
 
 
 def _saw_takeover(view: View) -> Mapping[str, Value]:
@@ -206,7 +237,7 @@ def _saw_takeover(view: View) -> Mapping[str, Value]:
 
 
 def _accept_matches(view: View) -> bool:
-    return _msg_term(view) == _i(view, "offered")
+    return _msg_term(view) == view.int_var("offered")
 
 
 def _take_accepted(view: View) -> Mapping[str, Value]:
@@ -214,11 +245,11 @@ def _take_accepted(view: View) -> Mapping[str, Value]:
 
 
 def _count_pass(view: View) -> Mapping[str, Value]:
-    return {"n_pass": _i(view, "n_pass") + 1}
+    return {"n_pass": view.int_var("n_pass") + 1}
 
 
 def _last_pass(view: View) -> bool:
-    return _accept_matches(view) and _i(view, "n_pass") + 1 >= _i(view, "n_offer")
+    return _accept_matches(view) and view.int_var("n_pass") + 1 >= view.int_var("n_offer")
 
 
 def _not_last_pass(view: View) -> bool:
@@ -226,21 +257,19 @@ def _not_last_pass(view: View) -> bool:
 
 
 def _implicit_wait_over(view: View) -> bool:
-    wait_s = view.vars["wait_s"]
-    assert isinstance(wait_s, float)
     period = f.p(view, "back_s") if view.vars["resigned"] else f.p(view, "return_back_s")
-    return not _explicit(view) and wait_s >= float(period)
+    return not _explicit(view) and view.float_var("wait_s") >= float(period)
 
 
 def _implicit_gave(view: View) -> Mapping[str, Value]:
-    return {"term": _i(view, "term") + 1}
+    return {"term": view.int_var("term") + 1}
 
 
 # -- follow side of an exchange ----------------------------------------------------------------
 
 
 def _newer_offer(view: View) -> bool:
-    return _msg_term(view) > _i(view, "term")
+    return _msg_term(view) > view.int_var("term")
 
 
 def _eligible(view: View) -> bool:
@@ -260,7 +289,7 @@ def _pass_offer(view: View) -> bool:
 
 
 def _stale(view: View) -> bool:
-    return _msg_term(view) <= _i(view, "term")
+    return _msg_term(view) <= view.int_var("term")
 
 
 def _pending(view: View) -> Mapping[str, Value]:
@@ -270,7 +299,7 @@ def _pending(view: View) -> Mapping[str, Value]:
 
 
 def _confirmed(view: View) -> bool:
-    return _msg_term(view) == _i(view, "offered")
+    return _msg_term(view) == view.int_var("offered")
 
 
 LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
@@ -278,20 +307,15 @@ LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
 
 def _take_lead(view: View) -> Mapping[str, Value]:
     reason = LEAD_REASON.get(str(view.vars["offer_reason"]), "goal")
-    assign: dict[str, Value] = {"term": _i(view, "offered"), "prev": _sender(view)}
+    assign: dict[str, Value] = {"term": view.int_var("offered"), "prev": _sender(view)}
     if view.vars["offer_reason"] == "return":
         assign.update(since_return_s=0.0, resigned=False)
     return {**assign, "reason": reason}
 
 
 def _want_request(view: View) -> bool:
-    req_s = view.vars["req_s"]
-    assert isinstance(req_s, float)
-    return (
-        _explicit(view)
-        and req_s >= float(f.p(view, "request_period_s"))
-        and f.sees_unknown_obstacle(view)
-    )
+    period_over = view.float_var("req_s") >= float(f.p(view, "request_period_s"))
+    return _explicit(view) and period_over and f.sees_unknown_obstacle(view)
 
 
 def _requested(view: View) -> Mapping[str, Value]:
@@ -307,33 +331,25 @@ def _request(view: View) -> list[Outgoing]:
 
 
 def _late_accept(view: View) -> bool:
-    return _msg_term(view) == _i(view, "offered")
+    return _msg_term(view) == view.int_var("offered")
 
 
 def _implicit_take(view: View) -> bool:
-    follow_s = view.vars["follow_s"]
-    assert isinstance(follow_s, float)
     cooldown = float(f.p(view, "implicit_cooldown_s")) if view.vars["resigned"] else 0.0
-    stall_s = view.vars["stall_s"]
-    assert isinstance(stall_s, float)
-    felt = stall_s >= float(f.p(view, "stall_s"))
+    felt = view.float_var("stall_s") >= float(f.p(view, "stall_s"))
     # A robot that gave the lead away takes it back only after it has heard another robot
     # lead (or wait, which only a leader enters) since, and then heard it stop: so two robots
     # never both take over from one resignation.
     handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"])
     quiet = not f.anyone_leading(view)
-    return not _explicit(view) and follow_s >= cooldown and felt and quiet and handed_over
+    waited = view.float_var("follow_s") >= cooldown
+    return not _explicit(view) and waited and felt and quiet and handed_over
 
 
 def _implicit_took(view: View) -> Mapping[str, Value]:
-    term = max(_i(view, "term"), _peer_term(view)) + 1
+    term = max(view.int_var("term"), _peer_term(view)) + 1
     if view.cmd[0] < 0.0:  # I was backing up with the leader: it hands the lead back
-        return {
-            "term": term,
-            "reason": "goal",
-            "resigned": False,
-            "since_return_s": 0.0,
-        }
+        return {"term": term, "reason": "goal", "resigned": False, "since_return_s": 0.0}
     return {"term": term, "reason": "backup", "resigned": False}
 
 
@@ -341,332 +357,141 @@ def _peer_term(view: View) -> int:
     return max((s.term for s in view.peers.values()), default=0)
 
 
-def _restart(name: str) -> Any:
+def _restart(name: str) -> Action:
+    """An entry action that restarts timer `name`."""
+
     def action(view: View) -> Effect:
         return Effect({name: 0.0})
 
     return action
 
 
-def _ignore(view: View) -> bool:
-    return True
+# -- the tables --------------------------------------------------------------------------------
 
 
 def build() -> Automaton:
     """The manipulation automaton: paper Figure 4 plus Wait (and Accept, Done)."""
     modes = [
-        Mode("Dock", flow=f.dock_flow, doc="approach the grasp point and grasp (paper §5.1)"),
-        Mode("Docked", flow=f.hold_flow, doc="holding; waiting for every teammate to dock"),
-        Mode("Transport", initial="Follow", doc="carry the box: Lead | Follow"),
-        Mode(
-            "Lead",
-            parent="Transport",
-            flow=f.lead_flow,
-            exclusive=True,
-            on_entry=_restart("lead_s"),
-            doc="plan the path and drive; broadcast state",
-        ),
-        Mode(
-            "Follow",
-            parent="Transport",
-            flow=f.follow_flow,
-            on_entry=_restart("follow_s"),
-            rates={"stall_s": f.stall_rate},
-            doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback",
-        ),
-        Mode(
-            "Accept",
-            parent="Transport",
-            flow=f.follow_flow,
-            doc="accepted an offered lead; waits for the confirm",
-        ),
-        Mode(
-            "Wait",
-            flow=f.wait_flow,
-            on_entry=_restart("wait_s"),
-            doc="offered or resigned the lead; stopped (explicit) or backing (implicit)",
-        ),
-        Mode("Done", flow=f.hold_flow, terminal=True, doc="the box is in the goal"),
-    ]
-    return Automaton(
-        NAME, modes, _edges(), _variables(), "Dock", __doc__ or "", state_data=state_data
-    )
+        Mode(DOCK, f.dock_flow, doc="approach the grasp point and grasp (paper §5.1)"),
+        Mode(DOCKED, f.hold_flow, doc="holding; waiting for every teammate to dock"),
+        Mode(TRANSPORT, initial=FOLLOW, doc="carry the box: Lead | Follow"),
+        Mode(LEAD, f.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
+             doc="plan the path and drive; broadcast state"),
+        Mode(FOLLOW, f.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
+             rates={"stall_s": f.stall_rate},
+             doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback"),
+        Mode(ACCEPT, f.follow_flow, parent=TRANSPORT,
+             doc="accepted an offered lead; waits for the confirm"),
+        Mode(WAIT, f.wait_flow, on_entry=_restart("wait_s"),
+             doc="offered or resigned the lead; stopped (explicit) or backing (implicit)"),
+        Mode(DONE, f.hold_flow, terminal=True, doc="the box is in the goal"),
+    ]  # fmt: skip
+    return Automaton(NAME, modes, _edges(), _variables(), DOCK, __doc__ or "", state_data)
 
 
 def _edges() -> list[Edge]:
-    docked = ("docked",)
+    """Every edge, grouped by source mode; a row that does not fit on a line goes on two."""
     return [
-        Edge(
-            "Dock",
-            "Docked",
-            A,
-            priority=1,
-            guard=f.holding,
-            reset=_self_docked,
-            send=_announce_docked,
-            emits=docked,
-            name="grasped",
-        ),
-        Edge(
-            "Dock", "Dock", S, priority=10, receive="docked", reset=_count_docked, name="count_dock"
-        ),
-        Edge(
-            "Docked",
-            "Docked",
-            S,
-            priority=10,
-            receive="docked",
-            reset=_count_docked,
-            name="count_docked",
-        ),
-        Edge(
-            "Docked",
-            "Lead",
-            A,
-            priority=2,
-            guard=_elected,
-            reset=lambda v: {"term": 1, "reason": "goal"},
-            name="first_leader",
-        ),
-        Edge(
-            "Docked",
-            "Follow",
-            A,
-            priority=1,
-            guard=_not_elected,
-            reset=lambda v: {"term": 1},
-            name="first_follower",
-        ),
-        Edge("Transport", "Done", A, priority=9, guard=f.box_in_goal, name="delivered"),
+        *_dock_edges(),
+        Edge(TRANSPORT, DONE, A, priority=9, guard=f.box_in_goal, name="delivered"),
         *_lead_edges(),
         *_wait_edges(),
         *_follow_edges(),
-        Edge(
-            "Accept",
-            "Lead",
-            X,
-            priority=3,
-            guard=_confirmed,
-            receive="confirm",
-            reset=_take_lead,
-            name="confirmed",
-        ),
-        Edge(
-            "Accept", "Follow", X, priority=2, guard=_confirmed, receive="decline", name="declined"
-        ),
-        Edge(
-            "Accept",
-            "Accept",
-            S,
-            priority=10,
-            guard=_stale,
-            receive="offer",
-            name="stale_offer_accept",
-        ),
+        *_accept_edges(),
         *manip_failover.edges(),  # team mode: a new leader when the leader is lost
     ]
+
+
+def _dock_edges() -> list[Edge]:
+    docked = ("docked",)
+    return [
+        Edge(DOCK, DOCKED, A, priority=1, guard=f.holding, reset=_self_docked,
+             send=_announce_docked, emits=docked, name="grasped"),
+        Edge(DOCK, DOCK, S, priority=10, receive="docked", reset=_count_docked, name="count_dock"),
+        Edge(DOCKED, DOCKED, S, priority=10, receive="docked", reset=_count_docked,
+             name="count_docked"),
+        Edge(DOCKED, LEAD, A, priority=2, guard=_elected, reset=_first_leader, name="first_leader"),
+        Edge(DOCKED, FOLLOW, A, priority=1, guard=_not_elected, reset=_first_follower,
+             name="first_follower"),
+    ]  # fmt: skip
 
 
 def _lead_edges() -> list[Edge]:
     offer = ("offer",)
     return [
-        Edge(
-            "Lead",
-            "Wait",
-            X,
-            priority=3,
-            guard=_request_for_my_term,
-            receive="request",
-            reset=_offered_to("one"),
-            send=_offer("request", "sender"),
-            emits=offer,
-            name="grant_request",
-        ),
-        Edge(
-            "Lead",
-            "Wait",
-            X,
-            priority=2,
-            guard=_return_due,
-            reset=_returning,
-            send=_offer("return", "prev"),
-            emits=offer,
-            name="return_lead",
-        ),
-        Edge(
-            "Lead",
-            "Wait",
-            X,
-            priority=1,
-            guard=_must_resign,
-            reset=_resigning,
-            send=_offer("resign", "all"),
-            emits=offer,
-            name="resign",
-        ),
-        Edge(
-            "Lead",
-            "Lead",
-            S,
-            priority=10,
-            guard=_stale_request,
-            receive="request",
-            name="stale_request",
-        ),
-        Edge(
-            "Lead",
-            "Lead",
-            S,
-            priority=11,
-            guard=_late_accept,
-            receive="accept",
-            send=_reply("decline"),
-            emits=("decline",),
-            name="decline_late",
-        ),
-        Edge("Lead", "Lead", S, priority=12, guard=_ignore, receive="pass", name="late_pass_lead"),
-        Edge(
-            "Lead", "Lead", S, priority=13, guard=_stale, receive="offer", name="stale_offer_lead"
-        ),
-    ]
+        Edge(LEAD, WAIT, X, priority=3, guard=_request_for_my_term, receive="request",
+             reset=_offered_one, send=_offer_requester, emits=offer, name="grant_request"),
+        Edge(LEAD, WAIT, X, priority=2, guard=_return_due, reset=_returning,
+             send=_offer_prev, emits=offer, name="return_lead"),
+        Edge(LEAD, WAIT, X, priority=1, guard=_must_resign, reset=_resigning,
+             send=_offer_all, emits=offer, name="resign"),
+        Edge(LEAD, LEAD, S, priority=10, guard=_stale_request, receive="request",
+             name="stale_request"),
+        *_late_messages(LEAD, accept=(11, "decline_late"), late_pass=(12, "late_pass_lead"),
+                        offer=(13, "stale_offer_lead")),
+    ]  # fmt: skip
 
 
 def _wait_edges() -> list[Edge]:
     return [
-        Edge("Wait", "Done", A, priority=9, guard=f.box_in_goal, name="delivered_waiting"),
-        Edge(
-            "Wait",
-            "Follow",
-            X,
-            priority=3,
-            guard=_accept_matches,
-            receive="accept",
-            reset=_take_accepted,
-            send=_reply("confirm"),
-            emits=("confirm",),
-            name="accepted",
-        ),
-        Edge("Wait", "Lead", X, priority=2, guard=_last_pass, receive="pass", name="no_taker"),
-        Edge(
-            "Wait",
-            "Follow",
-            X,
-            priority=1,
-            guard=_implicit_wait_over,
-            reset=_implicit_gave,
-            name="implicit_gave",
-        ),
-        Edge(
-            "Wait",
-            "Wait",
-            S,
-            priority=10,
-            guard=_not_last_pass,
-            receive="pass",
-            reset=_count_pass,
-            name="passed",
-        ),
-        Edge(
-            "Wait",
-            "Wait",
-            S,
-            priority=0,
-            guard=_sees_takeover,
-            reset=_saw_takeover,
-            name="saw_takeover_wait",
-        ),
-        Edge(
-            "Wait",
-            "Wait",
-            S,
-            priority=11,
-            guard=_ignore,
-            receive="request",
-            name="request_while_waiting",
-        ),
-        Edge(
-            "Wait", "Wait", S, priority=12, guard=_stale, receive="offer", name="stale_offer_wait"
-        ),
-    ]
+        Edge(WAIT, DONE, A, priority=9, guard=f.box_in_goal, name="delivered_waiting"),
+        Edge(WAIT, FOLLOW, X, priority=3, guard=_accept_matches, receive="accept",
+             reset=_take_accepted, send=_reply("confirm"), emits=("confirm",), name="accepted"),
+        Edge(WAIT, LEAD, X, priority=2, guard=_last_pass, receive="pass", name="no_taker"),
+        Edge(WAIT, FOLLOW, X, priority=1, guard=_implicit_wait_over, reset=_implicit_gave,
+             name="implicit_gave"),
+        Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
+             name="passed"),
+        Edge(WAIT, WAIT, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
+             name="saw_takeover_wait"),
+        Edge(WAIT, WAIT, S, priority=11, receive="request", name="request_while_waiting"),
+        Edge(WAIT, WAIT, S, priority=12, guard=_stale, receive="offer", name="stale_offer_wait"),
+    ]  # fmt: skip
 
 
 def _follow_edges() -> list[Edge]:
     return [
-        Edge(
-            "Follow",
-            "Accept",
-            X,
-            priority=3,
-            guard=_accept_offer,
-            receive="offer",
-            reset=_pending,
-            send=_reply("accept"),
-            emits=("accept",),
-            name="take_offer",
-        ),
-        Edge(
-            "Follow",
-            "Lead",
-            X,
-            priority=2,
-            guard=_implicit_take,
-            reset=_implicit_took,
-            name="implicit_take",
-        ),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=0,
-            guard=_sees_takeover,
-            reset=_saw_takeover,
-            name="saw_takeover",
-        ),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=1,
-            guard=_want_request,
-            reset=_requested,
-            send=_request,
-            emits=("request",),
-            name="request_lead",
-        ),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=10,
-            guard=_pass_offer,
-            receive="offer",
-            send=_reply("pass"),
-            emits=("pass",),
-            name="pass_offer",
-        ),
-        Edge("Follow", "Follow", S, priority=11, guard=_stale, receive="offer", name="stale_offer"),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=12,
-            guard=_late_accept,
-            receive="accept",
-            send=_reply("decline"),
-            emits=("decline",),
-            name="decline_late_follow",
-        ),
-        Edge("Follow", "Follow", S, priority=13, guard=_ignore, receive="pass", name="late_pass"),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=14,
-            guard=_ignore,
-            receive="request",
-            name="request_to_follower",
-        ),
-    ]
+        Edge(FOLLOW, ACCEPT, X, priority=3, guard=_accept_offer, receive="offer", reset=_pending,
+             send=_reply("accept"), emits=("accept",), name="take_offer"),
+        Edge(FOLLOW, LEAD, X, priority=2, guard=_implicit_take, reset=_implicit_took,
+             name="implicit_take"),
+        Edge(FOLLOW, FOLLOW, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
+             name="saw_takeover"),
+        Edge(FOLLOW, FOLLOW, S, priority=1, guard=_want_request, reset=_requested,
+             send=_request, emits=("request",), name="request_lead"),
+        Edge(FOLLOW, FOLLOW, S, priority=10, guard=_pass_offer, receive="offer",
+             send=_reply("pass"), emits=("pass",), name="pass_offer"),
+        *_late_messages(FOLLOW, offer=(11, "stale_offer"), accept=(12, "decline_late_follow"),
+                        late_pass=(13, "late_pass")),
+        Edge(FOLLOW, FOLLOW, S, priority=14, receive="request", name="request_to_follower"),
+    ]  # fmt: skip
+
+
+def _accept_edges() -> list[Edge]:
+    return [
+        Edge(ACCEPT, LEAD, X, priority=3, guard=_confirmed, receive="confirm", reset=_take_lead,
+             name="confirmed"),
+        Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),
+        Edge(ACCEPT, ACCEPT, S, priority=10, guard=_stale, receive="offer",
+             name="stale_offer_accept"),
+    ]  # fmt: skip
+
+
+_Late = tuple[int, str]  # a late-message edge: (priority, name)
+
+
+def _late_messages(mode: str, *, offer: _Late, accept: _Late, late_pass: _Late) -> list[Edge]:
+    """Self-transitions of `mode` that consume what reaches it late (Lead and Follow alike): an
+    offer of a term it already has, an accept of an offer since settled (declined), a pass.
+    The rows come in priority order, lowest first, as each mode's table declared them."""
+    decline = ("decline",)
+    rows = [
+        Edge(mode, mode, S, priority=offer[0], guard=_stale, receive="offer", name=offer[1]),
+        Edge(mode, mode, S, priority=accept[0], guard=_late_accept, receive="accept",
+             send=_reply("decline"), emits=decline, name=accept[1]),
+        Edge(mode, mode, S, priority=late_pass[0], receive="pass", name=late_pass[1]),
+    ]  # fmt: skip
+    return sorted(rows, key=lambda edge: edge.priority)
 
 
 def _variables() -> list[Variable]:
@@ -701,12 +526,12 @@ def initial_mode(
     the goal, so the first leader is agreed without a message.
     """
     if params.get("start", "dock") != "transport":
-        return "Dock", {}
+        return DOCK, {}
     gx = (params["goal"][0] + params["goal"][2]) / 2
     gy = (params["goal"][1] + params["goal"][3]) / 2
     dist = {r: math.hypot(gx - x, gy - y) for r, (x, y) in params["dock_xy"].items()}
     best = min(team, key=lambda r: (dist[r], r))
-    return "Docked", {"n_docked": len(team) - 1, "best": best, "best_d": dist[best]}
+    return DOCKED, {"n_docked": len(team) - 1, "best": best, "best_d": dist[best]}
 
 
 def state_data(view: View) -> Mapping[str, Scalar]:

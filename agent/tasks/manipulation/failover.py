@@ -25,16 +25,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View
+from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
 
 PEER_LOST = "peer_lost"
-HOLDS_LEAD = ("Lead", "Wait")
+HOLDS_LEAD = (LEAD, WAIT)
 R, S = EdgeKind.REALLOCATION, EdgeKind.SELF
-
-
-def _int(view: View, name: str) -> int:
-    value = view.vars[name]
-    assert isinstance(value, int)
-    return value
 
 
 def _lost(view: View) -> int:
@@ -72,22 +67,22 @@ def _not_elect_me(view: View) -> bool:
 
 def _new_term(view: View) -> Mapping[str, Value]:
     seen = max((s.term for s in view.peers.values()), default=0)
-    term = max(_int(view, "term"), _int(view, "offered"), seen) + 1
+    term = max(view.int_var("term"), view.int_var("offered"), seen) + 1
     return {"term": term, "reason": "goal", "prev": -1, "resigned": False}
 
 
 def _outranked(view: View) -> bool:
     """Another robot leads a higher term, or the same term with a lower id."""
-    mine = (_int(view, "term"), -view.robot)
-    return any(s.role == "Lead" and (s.term, -s.sender) > mine for s in view.peers.values())
+    mine = (view.int_var("term"), -view.robot)
+    return any(s.role == LEAD and (s.term, -s.sender) > mine for s in view.peers.values())
 
 
 def _outranking_term(view: View) -> Mapping[str, Value]:
-    return {"term": max(s.term for s in view.peers.values() if s.role == "Lead")}
+    return {"term": max(s.term for s in view.peers.values() if s.role == LEAD)}
 
 
 def _last_answer(view: View) -> bool:
-    return _int(view, "n_pass") + 1 >= _int(view, "n_offer")
+    return view.int_var("n_pass") + 1 >= view.int_var("n_offer")
 
 
 def _not_last_answer(view: View) -> bool:
@@ -95,77 +90,26 @@ def _not_last_answer(view: View) -> bool:
 
 
 def _count_as_pass(view: View) -> Mapping[str, Value]:
-    return {"n_pass": _int(view, "n_pass") + 1}
-
-
-def _always(view: View) -> bool:
-    return True
+    return {"n_pass": view.int_var("n_pass") + 1}
 
 
 def edges() -> list[Edge]:
     """The failover edges, with priorities that do not clash with the task's own."""
     lost = PEER_LOST
     return [
-        Edge(
-            "Follow",
-            "Lead",
-            R,
-            priority=4,
-            guard=_elect_me,
-            receive=lost,
-            reset=_new_term,
-            name="leader_lost",
-        ),
-        Edge(
-            "Follow",
-            "Follow",
-            S,
-            priority=15,
-            guard=_not_elect_me,
-            receive=lost,
-            name="peer_lost_follow",
-        ),
-        Edge(
-            "Accept",
-            "Lead",
-            R,
-            priority=5,
-            guard=_elect_me,
-            receive=lost,
-            reset=_new_term,
-            name="leader_lost_accept",
-        ),
-        Edge(
-            "Accept", "Follow", R, priority=4, guard=_elect_other, receive=lost, name="offer_lost"
-        ),
-        Edge(
-            "Accept",
-            "Accept",
-            S,
-            priority=11,
-            guard=_lead_in_place,
-            receive=lost,
-            name="peer_lost_accept",
-        ),
-        Edge(
-            "Lead",
-            "Follow",
-            R,
-            priority=4,
-            guard=_outranked,
-            reset=_outranking_term,
-            name="step_down",
-        ),
-        Edge("Lead", "Lead", S, priority=14, guard=_always, receive=lost, name="peer_lost_lead"),
-        Edge("Wait", "Lead", R, priority=4, guard=_last_answer, receive=lost, name="taker_lost"),
-        Edge(
-            "Wait",
-            "Wait",
-            S,
-            priority=13,
-            guard=_not_last_answer,
-            receive=lost,
-            reset=_count_as_pass,
-            name="lost_pass",
-        ),
-    ]
+        Edge(FOLLOW, LEAD, R, priority=4, guard=_elect_me, receive=lost, reset=_new_term,
+             name="leader_lost"),
+        Edge(FOLLOW, FOLLOW, S, priority=15, guard=_not_elect_me, receive=lost,
+             name="peer_lost_follow"),
+        Edge(ACCEPT, LEAD, R, priority=5, guard=_elect_me, receive=lost, reset=_new_term,
+             name="leader_lost_accept"),
+        Edge(ACCEPT, FOLLOW, R, priority=4, guard=_elect_other, receive=lost, name="offer_lost"),
+        Edge(ACCEPT, ACCEPT, S, priority=11, guard=_lead_in_place, receive=lost,
+             name="peer_lost_accept"),
+        Edge(LEAD, FOLLOW, R, priority=4, guard=_outranked, reset=_outranking_term,
+             name="step_down"),
+        Edge(LEAD, LEAD, S, priority=14, receive=lost, name="peer_lost_lead"),
+        Edge(WAIT, LEAD, R, priority=4, guard=_last_answer, receive=lost, name="taker_lost"),
+        Edge(WAIT, WAIT, S, priority=13, guard=_not_last_answer, receive=lost, reset=_count_as_pass,
+             name="lost_pass"),
+    ]  # fmt: skip

@@ -6,6 +6,9 @@ Task parameters (``view.params``), set by the composition root from the scenario
 ({id: (x, y)}), ``holonomic`` ({id: bool}), ``sensing_m`` ({id: m}), ``turn_radius_m``
 ({id: m}), ``comm`` ("explicit" | "implicit"), ``dock_order`` ("together" | "turn"), and the
 tunables in ``DEFAULTS``.
+
+The names of the roles (the automaton's modes) are declared here, the module the automaton
+and its failover edges both build on, so that every module of the task spells them alike.
 """
 
 from __future__ import annotations
@@ -29,6 +32,17 @@ from agent.controllers import (
 )
 from wire.body import ObjectSeen, Observation
 from wire.messages import State
+
+# The modes of the automaton (`agent.tasks.manipulation.automaton`). Traces, scenario files and
+# other packages use these strings: their values must not change.
+DOCK = "Dock"
+DOCKED = "Docked"
+TRANSPORT = "Transport"  # composite: Lead | Follow | Accept
+LEAD = "Lead"
+FOLLOW = "Follow"
+ACCEPT = "Accept"
+WAIT = "Wait"
+DONE = "Done"
 
 DEFAULTS: Mapping[str, Any] = {
     "speed_mps": 0.3,
@@ -109,7 +123,7 @@ def leader_state(view: View) -> State | None:
     """The latest broadcast of the peer that leads the highest term, if any is leading."""
     best: State | None = None
     for state in view.peers.values():
-        if state.role == "Lead" and (best is None or state.term > best.term):
+        if state.role == LEAD and (best is None or state.term > best.term):
             best = state
     return best
 
@@ -417,7 +431,7 @@ def anyone_leading(view: View) -> bool:
     heard the leader say it no longer leads, so a stall that is not a resignation (the box
     caught on something) can never make a second leader. Loss only delays the takeover.
     """
-    return any(s.role == "Lead" for s in view.peers.values())
+    return any(s.role == LEAD for s in view.peers.values())
 
 
 def best_placed_for_backup(view: View, resigner: int, hx: float, hy: float) -> int:
