@@ -96,9 +96,12 @@ def _subsystem(module: str) -> str:
     """`rolecast.team.launcher` -> `rolecast.team`; `agent.tasks.search.flows` -> `agent.tasks`;
     top-level modules belong to their package (`rolecast.seeds` -> `rolecast`)."""
     parts = module.split(".")
-    if parts[0] in ("rolecast", "agent") and len(parts) > 1:
-        if (ROOT / parts[0] / parts[1]).is_dir():
-            return ".".join(parts[:2])
+    if (
+        parts[0] in ("rolecast", "agent")
+        and len(parts) > 1
+        and (ROOT / parts[0] / parts[1]).is_dir()
+    ):
+        return ".".join(parts[:2])
     return parts[0]
 
 

@@ -93,6 +93,15 @@ class Binding:
         return None
 
     @staticmethod
+    def messages_sent(engines: Mapping[int, RoleEngine]) -> dict[str, int]:
+        """How many events of each name the team sent, sorted by name."""
+        sent: dict[str, int] = {}
+        for engine in engines.values():
+            for name, count in engine.sent_by_name.items():
+                sent[name] = sent.get(name, 0) + count
+        return dict(sorted(sent.items()))
+
+    @staticmethod
     def view_of(engine: RoleEngine, obs: Observation) -> View:
         """A throwaway view of the engine's inputs, for the task's own read-only functions."""
         view = View(engine.robot, engine.params, random.Random(0))

@@ -106,14 +106,11 @@ class ManipulationBinding(Binding):
 
     def summary(self, world: WorldSim, engines: Mapping[int, RoleEngine]) -> dict[str, Any]:
         """Which communication mode ran, and how many role-exchange messages it sent."""
-        sent: dict[str, int] = {}
-        for engine in engines.values():
-            for name, count in engine.sent_by_name.items():
-                sent[name] = sent.get(name, 0) + count
+        sent = self.messages_sent(engines)
         return {
             "comm": next(iter(engines.values())).params.get("comm"),
             "exchange_messages": sum(sent.get(n, 0) for n in manipulation.EXCHANGE_MESSAGES),
-            "messages_by_name": dict(sorted(sent.items())),
+            "messages_by_name": sent,
         }
 
     def planned_path(self, engine: RoleEngine, obs: Observation | None) -> list[Point] | None:

@@ -13,6 +13,7 @@ from scenarios.schema import Scenario
 MODULES = (
     "rolecast.tasks.manipulation",
     "rolecast.tasks.search",
+    "rolecast.tasks.patrol",
 )
 EXAMPLES: tuple[ModuleType, ...] = (relay,)  # automata without a world (`rolecast run relay`)
 
