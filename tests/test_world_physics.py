@@ -145,3 +145,22 @@ def test_no_robot_passes_through_obstacles_walls_robots_or_objects() -> None:
         assert states[7].pose[0] <= snap.objects[0].pose[0] - 0.2 - r + 0.005
     # k = 4: one robot cannot push it along; the impact at full speed jolts it a few mm.
     assert snap.objects[0].pose[:2] == pytest.approx((14.0, 1.0), abs=0.01)
+
+
+def test_body_state_is_read_by_name_whatever_the_batch_order() -> None:
+    """read_state (pymunk.batch) gives each body's own position, angle and velocities."""
+    from world.physics import batch_columns
+
+    assert sorted(batch_columns()) == list(range(6))
+    sc = make_scenario(_pullers(3), arena_m=(20.0, 10.0))
+    sim = WorldSim(sc, seed=1)
+    turn = (0.3, 0.2, 0.8)
+    for _ in range(50):
+        sim.step({rid: cmd(rid, u=turn) for rid in sim.robot_ids})
+    physics = sim._physics
+    rows = physics.read_state()
+    for row, body in zip(rows, physics.robots, strict=False):
+        b = body.body
+        own = (*b.position, b.angle, *b.velocity, b.angular_velocity)
+        assert row.tolist() == pytest.approx(own, abs=1e-12)
+    assert any(abs(b.body.angle) > 0.1 for b in physics.robots), "the robots turned"

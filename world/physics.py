@@ -32,7 +32,9 @@ and tank examples):
 The space is stepped single-threaded with a fixed iteration count and a fixed order of adding
 bodies, so a run is deterministic. Idle free objects may sleep (pymunk wakes them on contact or
 when a spring is attached); robots never sleep, being jointed to kinematic bodies. Body state is
-read for all bodies at once with `pymunk.batch`.
+read for all bodies at once with `pymunk.batch`, by name: where each field sits in a batch
+record is probed once on a body of known state (`batch_columns`), because releases pack the
+fields in different orders (7.3 position before angle, 7.4 angle before position).
 """
 
 from __future__ import annotations
@@ -69,6 +71,26 @@ _FIELDS = (
 )
 
 Vec = tuple[float, float]
+_PROBE = (11.0, 12.0, 13.0, 14.0, 15.0, 16.0)  # x, y, theta, vx, vy, omega: all distinct
+
+
+def batch_columns() -> tuple[int, ...]:
+    """Where x, y, theta, vx, vy and omega sit in a `pymunk.batch` record of ``_FIELDS``:
+    read off one body whose state is known, so no release's packing order is assumed."""
+    space, body = pymunk.Space(), pymunk.Body(1.0, 1.0)
+    body.position, body.angle = _PROBE[:2], _PROBE[2]
+    body.velocity, body.angular_velocity = _PROBE[3:5], _PROBE[5]
+    space.add(body)
+    buffer = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, _FIELDS, buffer)
+    record = list(np.frombuffer(buffer.float_buf(), dtype=np.float64))
+    if sorted(record) != sorted(_PROBE):
+        raise RuntimeError(f"pymunk.batch: unexpected body record {record}")
+    return tuple(record.index(v) for v in _PROBE)
+
+
+_COLUMNS = batch_columns()
+_REORDER = None if tuple(range(6)) == _COLUMNS else np.array(_COLUMNS, dtype=np.intp)
 # Property setters called directly: they skip pymunk's per-attribute __setattr__ hook (3x faster
 # on the hot path of ramping and re-aiming set points).
 _set_velocity = vars(pymunk.Body)["velocity"].fset
@@ -251,7 +273,8 @@ class Physics:
             self._seen_ids = ids.copy()
             order = np.argsort(ids, kind="stable")
             self._rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
-        return values[self._rows]
+        rows = values[self._rows]
+        return rows if _REORDER is None else rows[:, _REORDER]
 
     # -- arms -------------------------------------------------------------------------------
 
