@@ -187,7 +187,7 @@ def _offered(view: View, n_offer: int) -> dict[str, Value]:
 
 
 def _offered_one(view: View) -> Mapping[str, Value]:
-    return _offered(view, 1)
+    return {**_offered(view, 1), "heir": _sender(view), "heir_for": "request"}
 
 
 def _request_for_my_term(view: View) -> bool:
@@ -208,16 +208,24 @@ def _return_due(view: View) -> bool:
 
 
 def _must_resign(view: View) -> bool:
+    """Resign when the plan needs a turn tighter than the turning radius, or when the leader
+    has made no progress for ``wedge_s_max`` (pressed against something its plan did not see)."""
     cooldown = view.float_var("since_return_s") >= float(f.p(view, "resign_cooldown_s"))
-    return cooldown and view.vars["reason"] != "backup" and f.cannot_turn_in_time(view)
+    if not cooldown or view.vars["reason"] == "backup":
+        return False
+    stuck = view.float_var("wedged_s") >= float(f.p(view, "wedge_s_max"))
+    return stuck or f.cannot_turn_in_time(view)
 
 
 def _resigning(view: View) -> Mapping[str, Value]:
-    return {**_offered(view, _others(view)), **_gave_up(view)}
+    theta = f.obs_of(view).pose[2]
+    heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta))
+    return {**_offered(view, _others(view)), **_gave_up(view), "heir": heir, "heir_for": "resign"}
 
 
 def _returning(view: View) -> Mapping[str, Value]:
-    return {**_offered(view, 1), **_gave_up(view)}
+    heir = view.int_var("prev")
+    return {**_offered(view, 1), **_gave_up(view), "heir": heir, "heir_for": "return"}
 
 
 def _gave_up(view: View) -> dict[str, Value]:
@@ -335,22 +343,46 @@ def _late_accept(view: View) -> bool:
 
 
 def _implicit_take(view: View) -> bool:
+    """Take the lead without a message: this robot is the heir the last leader names, nobody
+    leads, and it felt the box stall (the leader backing) or the leader's wait is over."""
+    if _explicit(view) or f.anyone_leading(view):
+        return False
+    namer = _naming_me(view)
+    if namer is None:
+        return False
     cooldown = float(f.p(view, "implicit_cooldown_s")) if view.vars["resigned"] else 0.0
     felt = view.float_var("stall_s") >= float(f.p(view, "stall_s"))
+    given_up = view.peers[namer].role != WAIT  # it waited its back_s out and nobody took over
     # A robot that gave the lead away takes it back only after it has heard another robot
-    # lead (or wait, which only a leader enters) since, and then heard it stop: so two robots
-    # never both take over from one resignation.
+    # lead (or wait, which only a leader enters) since, and then heard it stop.
     handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"])
-    quiet = not f.anyone_leading(view)
     waited = view.float_var("follow_s") >= cooldown
-    return not _explicit(view) and waited and felt and quiet and handed_over
+    return waited and handed_over and (felt or given_up)
+
+
+def _naming_me(view: View) -> int | None:
+    """The last leader, if it names this robot its heir: the peer with the highest term heard
+    (not older than this robot's own; in Wait before others of that term, as a resigner keeps
+    its term until its wait is over), whose broadcast names the robot to take over from it.
+
+    Every robot that feels the stall of a resignation would otherwise take the lead in the same
+    tick; the holder of term t names one heir, so one robot takes term t + 1, whatever the
+    links lose (a stale naming carries a term this robot has passed)."""
+    last = max(view.peers.values(), key=lambda s: (s.term, s.role == WAIT), default=None)
+    if last is None or last.term < view.int_var("term") or last.role == LEAD:
+        return None
+    return last.sender if last.data.get("heir") == view.robot else None
 
 
 def _implicit_took(view: View) -> Mapping[str, Value]:
     term = max(view.int_var("term"), _peer_term(view)) + 1
-    if view.cmd[0] < 0.0:  # I was backing up with the leader: it hands the lead back
-        return {"term": term, "reason": "goal", "resigned": False, "since_return_s": 0.0}
-    return {"term": term, "reason": "backup", "resigned": False}
+    prev = _naming_me(view)
+    assert prev is not None  # the guard found the namer
+    why = str(view.peers[prev].data.get("heir_for", "resign"))  # as an offer's reason would say
+    took: dict[str, Value] = {"term": term, "resigned": False, "prev": prev}
+    if why == "return":  # the lead comes back to me after a backup
+        took["since_return_s"] = 0.0
+    return {**took, "reason": LEAD_REASON.get(why, "goal")}
 
 
 def _peer_term(view: View) -> int:
@@ -376,7 +408,7 @@ def build() -> Automaton:
         Mode(DOCKED, f.hold_flow, doc="holding; waiting for every teammate to dock"),
         Mode(TRANSPORT, initial=FOLLOW, doc="carry the box: Lead | Follow"),
         Mode(LEAD, f.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
-             doc="plan the path and drive; broadcast state"),
+             rates={"wedged_s": f.wedge_rate}, doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, f.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
              rates={"stall_s": f.stall_rate},
              doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback"),
@@ -500,6 +532,8 @@ def _variables() -> list[Variable]:
         *(Variable(name, 0) for name in ints),
         Variable("best", -1),
         Variable("prev", -1),
+        Variable("heir", -1),  # whom this robot, leaving Lead, names to take over (implicit)
+        Variable("heir_for", ""),  # and why: request, return or resign, as an offer says
         Variable("best_d", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
@@ -512,6 +546,7 @@ def _variables() -> list[Variable]:
         timer("wait_s"),
         timer("follow_s"),
         Variable("stall_s", 0.0, VarKind.CONTINUOUS, 0.0),
+        Variable("wedged_s", 0.0, VarKind.CONTINUOUS, 0.0),
         Variable("req_s", 1e9, VarKind.CONTINUOUS, 1.0),
         Variable("since_return_s", 1e9, VarKind.CONTINUOUS, 1.0),
     ]
@@ -540,4 +575,6 @@ def state_data(view: View) -> Mapping[str, Scalar]:
     if obs is None:
         return {}
     ux, uy, uw = view.cmd
-    return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw}
+    heir, why = view.int_var("heir"), str(view.vars["heir_for"])
+    return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw, "heir": heir,
+            "heir_for": why}  # fmt: skip

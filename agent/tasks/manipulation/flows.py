@@ -61,6 +61,7 @@ DEFAULTS: Mapping[str, Any] = {
     "back_s": 2.5,
     "push_threshold_m": 0.015,
     "stall_s": 1.0,
+    "wedge_s_max": 3.0,  # a leader that drives without moving this long resigns
     "return_back_s": 2.5,
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
@@ -397,6 +398,22 @@ def cannot_turn_in_time(view: View) -> bool:
     radius = float(p(view, "turn_radius_m")[view.robot])
     needed = radius if delta >= radius else math.sqrt(2 * radius * delta - delta * delta)
     return ox < needed
+
+
+def wedged(view: View) -> bool:
+    """The robot drives but hardly moves (a leader pressed against something, or boxed in):
+    speeds compared, a holonomic robot's command being a world-frame (vx, vy), a unicycle's
+    a forward speed."""
+    obs, u = obs_of(view), view.cmd
+    v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
+    return v_cmd > 0.05 and math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
+
+
+def wedge_rate(view: View) -> float:
+    """Rate of the leader's wedge timer: counts while wedged, drops to zero at once otherwise."""
+    if view.obs is not None and wedged(view):
+        return 1.0
+    return -view.float_var("wedged_s") / view.dt_s if view.dt_s > 0 else 0.0
 
 
 def stalled(view: View) -> bool:

@@ -1,0 +1,93 @@
+"""Cases that once broke the manipulation task's promises, kept as regression tests.
+
+* Implicit resignation in a team of four: every follower felt the box stall and took the lead
+  in the same tick (two leaders, seed 1011 at loss 0.6). The resigning leader now names one
+  heir in its broadcast; only that robot may take the lead.
+* Implicit resignation under loss did not finish (9 of 25 seeds at loss 0.3, 5 of 25 at 0.6):
+  a leader that had taken the lead back was pressed against the obstacle and kept driving.
+  A leader that drives without moving for ``wedge_s_max`` now resigns.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from random import Random
+from typing import Any
+
+import pytest
+
+from agent.automaton.model import View
+from agent.tasks import manipulation
+from agent.tasks.manipulation.automaton import _implicit_take
+from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
+from rolecast.sim.world_run import RunOptions, run_file
+from wire.messages import State
+
+RESIGN = (
+    Path(__file__).resolve().parents[1] / "scenarios" / "manipulation" / "leadership-resign.toml"
+)
+
+
+def _run(seed: int, loss: float, comm: str) -> dict[str, Any]:
+    return run_file(RESIGN, RunOptions(seed=seed, loss_p=loss, comm=comm)).summary
+
+
+def _repro(s: dict[str, Any]) -> str:
+    return (
+        f"rolecast run {RESIGN.relative_to(RESIGN.parents[2])} --seed {s['seed']} "
+        f"--loss {s['loss']} --comm {s['comm']}"
+    )
+
+
+def test_seed_1011_implicit_at_loss_06_has_one_leader_and_completes() -> None:
+    s = _run(1011, 0.6, "implicit")
+    assert s["two_leaders"] == 0, _repro(s)
+    assert s["completed"], _repro(s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", [0.3, 0.6])
+@pytest.mark.parametrize("comm", ["implicit", "explicit"])
+def test_resignation_completes_on_every_seed_under_loss(comm: str, loss: float) -> None:
+    failed = []
+    for seed in range(1001, 1026):
+        s = _run(seed, loss, comm)
+        if s["two_leaders"] or s["dropped"] or not s["completed"]:
+            failed.append(_repro(s))
+    assert not failed, "\n".join(failed)
+
+
+def _follower(robot: int, peers: dict[int, State], stall_s: float = 2.0) -> View:
+    """Robot `robot` in Follow, implicit communication, feeling the box stall for stall_s."""
+    view = View(robot, {"comm": "implicit", "team": [1, 2, 3, 4]}, Random(0))
+    variables = {v.name: v.initial for v in manipulation.build().variables.values()}
+    view.vars = {**variables, "term": 1, "stall_s": stall_s, "follow_s": 10.0}
+    view.peers = peers
+    return view
+
+
+def _state(robot: int, role: str, term: int, heir: int = -1) -> State:
+    return State(robot, 1, 5.0, role, term, data={"heir": heir, "heir_for": "resign"})
+
+
+def test_of_the_followers_that_feel_a_resignation_only_the_named_heir_takes_the_lead() -> None:
+    peers_of = {  # robot 1 resigned (Wait, term 1) naming robot 4
+        r: {p: _state(p, WAIT if p == 1 else FOLLOW, 1, 4 if p == 1 else -1) for p in (1, 2, 3, 4)
+            if p != r}
+        for r in (2, 3, 4)
+    }  # fmt: skip
+    takes = {r: _implicit_take(_follower(r, peers)) for r, peers in peers_of.items()}
+    assert takes == {2: False, 3: False, 4: True}
+    # nobody takes while a peer still says it leads, and a naming from a passed term is stale
+    leading = {**peers_of[4], 2: _state(2, LEAD, 2)}
+    assert not _implicit_take(_follower(4, leading))
+    stale = _follower(4, peers_of[4])
+    stale.vars = {**stale.vars, "term": 3}
+    assert not _implicit_take(stale)
+
+
+def test_the_heir_takes_over_without_a_felt_stall_once_the_resigner_has_given_up() -> None:
+    waiting = {p: _state(p, WAIT if p == 1 else FOLLOW, 1, 4 if p == 1 else -1) for p in (1, 2, 3)}
+    assert not _implicit_take(_follower(4, waiting, stall_s=0.0)), "a wait in progress: feel it"
+    given_up = {**waiting, 1: _state(1, FOLLOW, 2, 4)}  # back_s over, nobody took the lead
+    assert _implicit_take(_follower(4, given_up, stall_s=0.0))
