@@ -219,7 +219,7 @@ def _must_resign(view: View) -> bool:
 
 def _resigning(view: View) -> Mapping[str, Value]:
     theta = f.obs_of(view).pose[2]
-    heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta))
+    heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta), view.peers)
     return {**_offered(view, _others(view)), **_gave_up(view), "heir": heir, "heir_for": "resign"}
 
 

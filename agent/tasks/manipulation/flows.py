@@ -14,7 +14,7 @@ and its failover edges both build on, so that every module of the task spells th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 from agent.automaton.model import Actuation, View
@@ -451,7 +451,13 @@ def anyone_leading(view: View) -> bool:
     return any(s.role == LEAD for s in view.peers.values())
 
 
-def best_placed_for_backup(view: View, resigner: int, hx: float, hy: float) -> int:
-    """The robot furthest back along the resigning leader's heading (all robots agree)."""
-    others: list[int] = [r for r in p(view, "team") if r != resigner]
+def best_placed_for_backup(
+    view: View, resigner: int, hx: float, hy: float, among: Collection[int] | None = None
+) -> int:
+    """The robot furthest back along the resigning leader's heading (all robots agree), of
+    `among` if given (a leader naming its heir names one it still hears, not a lost one)."""
+    team: list[int] = p(view, "team")
+    others = [r for r in team if r != resigner and (among is None or r in among)] or [
+        r for r in team if r != resigner
+    ]
     return min(others, key=lambda r: (hx * offset(view, r)[0] + hy * offset(view, r)[1], r))
