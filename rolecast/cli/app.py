@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from rolecast.cli import automaton, bench, plot, run, scenario, sweep, team, view
+from rolecast.cli import automaton, bench, chaos, plot, run, scenario, sweep, team, view
 
 app = typer.Typer(
     name="rolecast",
@@ -23,6 +23,7 @@ app.add_typer(bench.app, name="bench")
 app.add_typer(sweep.app, name="sweep")
 app.add_typer(plot.app, name="plot")
 run.register(app)
+chaos.register(app)
 team.register(app)
 view.register(app)
 

@@ -1,4 +1,4 @@
-"""`rolecast scenario check|show`: validate and print scenario files.
+"""`rolecast scenario check|show|generate`: validate, print and generate scenario files.
 
 A bad file prints one line per problem to stderr, each naming the field
 (``robots[2].arm.stiffness_npm: must be > 0``), and exits with code 2 — never a traceback.
@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from rolecast.cli.common import SEED_HELP, load_or_exit
+from rolecast.cli.common import EXIT_BAD_INPUT, SEED_HELP, fail, load_or_exit
 
 if TYPE_CHECKING:
     pass
 
-app = typer.Typer(help="Validate and print scenario files.", no_args_is_help=True)
+app = typer.Typer(help="Validate, print and generate scenario files.", no_args_is_help=True)
 
 
 @app.command("check")
@@ -41,3 +41,24 @@ def show(
 
     sc = load_or_exit(file, seed)
     typer.echo(sc.model_dump_json(indent=2) if as_json else dump_scenario(sc), nl=as_json)
+
+
+@app.command("generate")
+def generate(
+    family: str = typer.Argument(..., help="manipulation | search | patrol"),
+    seed: int = typer.Option(1, help="Seed of the generated scenario."),
+    robots: int | None = typer.Option(None, help="Team size instead of the drawn one."),
+    out: Path | None = typer.Option(None, help="Write the file here instead of printing it."),
+) -> None:
+    """Print (or write) a scenario of FAMILY drawn from SEED, as `rolecast chaos` runs them."""
+    from rolecast.chaos.generate import generate as draw
+    from rolecast.chaos.generate import toml_text, write
+
+    try:
+        gen = draw(family, seed, robots)
+    except ValueError as exc:
+        fail(str(exc), EXIT_BAD_INPUT)
+    if out is None:
+        typer.echo(toml_text(gen), nl=False)
+    else:
+        typer.echo(f"{write(gen, out)}: {gen.notes[0]}")

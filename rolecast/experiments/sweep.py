@@ -16,7 +16,9 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
+
+J = TypeVar("J")  # a job: any picklable item a worker can run
 
 
 def parse_range(text: str) -> list[float]:
@@ -85,7 +87,7 @@ class Executor(Protocol):
     """Runs fn over items, yielding results as they finish (in any order)."""
 
     def map_unordered(
-        self, fn: Callable[[Job], dict[str, Any]], items: Sequence[Job]
+        self, fn: Callable[[J], dict[str, Any]], items: Sequence[J]
     ) -> Iterator[dict[str, Any]]: ...
 
 
@@ -96,7 +98,7 @@ class LocalPool:
         self.jobs = max(1, jobs)
 
     def map_unordered(
-        self, fn: Callable[[Job], dict[str, Any]], items: Sequence[Job]
+        self, fn: Callable[[J], dict[str, Any]], items: Sequence[J]
     ) -> Iterator[dict[str, Any]]:
         """Yield fn(item) for every item, as each finishes."""
         if self.jobs == 1:
@@ -133,7 +135,7 @@ class DaskExecutor:
         self.client = Client(address)
 
     def map_unordered(
-        self, fn: Callable[[Job], dict[str, Any]], items: Sequence[Job]
+        self, fn: Callable[[J], dict[str, Any]], items: Sequence[J]
     ) -> Iterator[dict[str, Any]]:
         """Yield results as the cluster finishes them."""
         from dask.distributed import as_completed

@@ -17,6 +17,25 @@ engine in the dead robot's place (it holds nothing, so the task's trace shows it
 commitments released when it died), and so do the task's figures in the summary; its message
 counters include what the dead sent, ``killed`` lists the deaths, and the returned bench holds
 the dead robots' engines as they died. Without ``kill`` a run is exactly as before.
+
+*Pausing robots* (``pause={robot: (start_s, end_s)}``, SIGSTOP then SIGCONT): from the first
+tick at or after ``start_s`` the robot's engine is not stepped, so it sends nothing (not even
+retransmissions) and its state stands still; its body gets one command, stop and keep holding
+what it holds, as team mode's world does for a robot that has gone silent. What its peers send
+it waits in its receiver and reaches its engine, all at once, on the first tick at or after
+``end_s``, when it resumes with its old state. Its peers notice as team mode's failure
+detector would: once it has been paused for the heartbeat deadline that team mode gives the
+run (`agent.liveness.heartbeat_deadline_s` of its state period, or the robot shell's heartbeat
+period for a task that broadcasts no states, at the run's ``loss_p``), every running robot
+gets ``peer_lost`` and forgets it; when it resumes they hear it again and take its broadcasts
+afresh, as team mode's detector takes it back. A robot that resumes learns, at its next step,
+of the robots lost meanwhile (killed, or paused past the deadline and not yet back). The
+binding's hooks see a paused robot's engine as it stands; ``paused`` in the summary lists
+``[robot, start_s, end_s, detected]``. A robot may not be both killed and paused.
+
+*The network* is ``NetemConfig(LinkFaults(loss_p=opts.loss_p))`` unless ``netem`` gives a
+whole `NetemConfig` (loss per message kind, bursts, delay, partitions, ...). Without ``pause``
+and ``netem`` a run is exactly as before.
 """
 
 from __future__ import annotations
@@ -27,12 +46,13 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from agent.automaton.model import EdgeKind
-from agent.engine import RoleEngine, StepResult
+from agent.engine import RoleEngine, StepResult, Transition
+from agent.liveness import heartbeat_deadline_s
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
-from rolecast.sim.trace import exclusive_overlaps
+from rolecast.sim.trace import Overlap, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
 from rolecast.tasks.registry import binding_for
 from scenarios.load import load_scenario
@@ -46,6 +66,7 @@ __all__ = ["RunOptions", "TickRecorder", "WorldRun", "run", "run_file"]
 
 Velocities = dict[int, list[tuple[float, float, str]]]
 PEER_LOST = "peer_lost"  # the event team mode's failure detector injects (agent.process)
+SHELL_HEARTBEAT_PERIOD_S = 0.25  # agent.process.HEARTBEAT_PERIOD_S (not imported: the shell)
 
 
 class TickRecorder(Protocol):
@@ -82,24 +103,35 @@ def run(
     record_velocity: bool = True,
     recorder: TickRecorder | None = None,
     kill: Mapping[int, float] | None = None,
+    pause: Mapping[int, tuple[float, float]] | None = None,
+    netem: NetemConfig | None = None,
 ) -> WorldRun:
     """Run a scenario in bench mode until its task ends or time runs out (recorder: per tick;
-    kill: robot -> sim time at which it dies, see the module docstring)."""
+    kill: robot -> sim time at which it dies; pause: robot -> (start_s, end_s) it is stopped
+    for; netem: the network's faults instead of opts.loss_p's; see the module docstring)."""
     world = WorldSim(scenario, child_seed(opts.seed, "world"))
     sc = world.scenario
     binding = binding_for(sc)
     engines = binding.engines(sc, opts)
     binding.attach(world, engines)
-    netem = Netem(NetemConfig(LinkFaults(loss_p=opts.loss_p)), child_seed(opts.seed, "net"))
-    bench = Bench(sc.team, engines, netem, sc.dt_s * sc.sense_every_steps)
+    config = netem if netem is not None else NetemConfig(LinkFaults(loss_p=opts.loss_p))
+    bench = Bench(
+        sc.team,
+        engines,
+        Netem(config, child_seed(opts.seed, "net")),
+        sc.dt_s * sc.sense_every_steps,
+    )
     limit_s = opts.duration_s_max or sc.duration_s_max
     obs = world.observe()
     drops = 0
     velocities: Velocities = {r: [] for r in engines}
     kills = _Kills(kill, binding.engines(sc, opts), engines) if kill else None
+    pauses = _Pauses(pause, engines, kills, _deadline_s(engines, opts)) if pause else None
     hooked: Mapping[int, RoleEngine] = engines if kills is None else kills.hooked
     while not world.done and world.t_s < limit_s:
         last: dict[int, Command] = {} if kills is None else kills.due(world, bench)
+        if pauses is not None:
+            last.update(pauses.due(world.t_s, bench))
         results = bench.step(obs, now_s=world.t_s)
         if record_velocity:
             _record_velocity(velocities, obs, bench)
@@ -108,17 +140,59 @@ def run(
         drops += _drops(obs)
         binding.on_tick(world, hooked, obs)
         commands = {r.command.sender: r.command for r in results}
+        if pauses is not None:
+            pauses.commanded(commands)
         obs = world.step_to_sense({**commands, **last} if last else commands)
     drops += _drops(obs)
+    if pauses is not None:
+        pauses.resume_all(bench)
+    summary = _summary(bench, world, binding, opts, drops, kills)
+    if pauses is not None:
+        summary["paused"] = pauses.report()
+    return WorldRun(bench, world, summary, velocities)
+
+
+def _summary(
+    bench: Bench,
+    world: WorldSim,
+    binding: Binding,
+    opts: RunOptions,
+    drops: int,
+    kills: _Kills | None,
+) -> dict[str, Any]:
+    """The run's summary; with kills, the binding's figures without the dead (see above)."""
     if kills is None:
-        return WorldRun(bench, world, summarize(bench, world, binding, opts, drops), velocities)
+        return summarize(bench, world, binding, opts, drops)
     survivors = bench.engines  # the binding's figures: the dead hold nothing
     bench.engines = dict(sorted(kills.hooked.items()))
     summary = summarize(bench, world, binding, opts, drops)
     bench.engines = dict(sorted({**survivors, **kills.dead}.items()))
     summary.update(bench.counters())  # with what the dead sent before dying
     summary["killed"] = [[r, round(t_s, 6)] for r, t_s in sorted(kills.when.items())]
-    return WorldRun(bench, world, summary, velocities)
+    summary["two_leaders"] = len(_overlaps_of_the_living(bench, world, binding, kills))
+    return summary
+
+
+def _overlaps_of_the_living(
+    bench: Bench, world: WorldSim, binding: Binding, kills: _Kills
+) -> list[Overlap]:
+    """Exclusive-role overlaps with each dead robot's last role ended when it died: a corpse
+    holds nothing (its engine stopped in whatever mode it was)."""
+    trace = bench.trace
+    deaths = [
+        Transition(t_s, r, kills.dead[r].mode, "Dead", EdgeKind.ALLOCATION, "killed")
+        for r, t_s in sorted(kills.when.items())
+    ]
+    end_s = world.t_s
+    return exclusive_overlaps(
+        trace.initial, [*trace.transitions, *deaths], binding.exclusive, end_s
+    )
+
+
+def _deadline_s(engines: Mapping[int, RoleEngine], opts: RunOptions) -> float:
+    """The heartbeat deadline team mode would give this run (rolecast.team.compose.robot)."""
+    period_s = next(iter(engines.values())).state_period_s or SHELL_HEARTBEAT_PERIOD_S
+    return heartbeat_deadline_s(period_s, opts.loss_p)
 
 
 class _Kills:
@@ -157,6 +231,95 @@ class _Kills:
             last[robot] = Command(robot, 1, now_s, (0.0, 0.0, 0.0), NO_OBJECT)
             world.retire_robot(robot)
         return last
+
+
+class _Pauses:
+    """The robots to pause, the paused and what their peers know (see the module docstring)."""
+
+    def __init__(
+        self,
+        pause: Mapping[int, tuple[float, float]],
+        engines: Mapping[int, RoleEngine],
+        kills: _Kills | None,
+        deadline_s: float,
+    ) -> None:
+        for robot, (start_s, end_s) in sorted(pause.items()):
+            if robot not in engines:
+                raise ValueError(f"pause: robot {robot} is not in the team")
+            if not 0.0 <= start_s < end_s:
+                raise ValueError(f"pause: robot {robot}: need 0 <= start_s < end_s")
+            if kills is not None and robot in kills.pending:
+                raise ValueError(f"pause: robot {robot} is also killed")
+        self.windows = dict(sorted(pause.items()))
+        self.kills = kills
+        self.deadline_s = deadline_s
+        self.paused: dict[int, RoleEngine] = {}
+        self.since: dict[int, float] = {}  # when each paused robot stopped
+        self.detected: set[int] = set()  # paused past the deadline: lost to the team
+        self.ever_detected: set[int] = set()
+        self.known: dict[int, set[int]] = {}  # a paused robot: the losses it knew of
+        self.tell: dict[int, list[int]] = {}  # resumed last tick: losses to learn of now
+        self.grasp: dict[int, int] = {}  # each robot's latest grasp command
+
+    def _lost_now(self) -> set[int]:
+        dead = set(self.kills.dead) if self.kills is not None else set()
+        return dead | self.detected
+
+    def due(self, now_s: float, bench: Bench) -> dict[int, Command]:
+        """Pause, detect and resume what is due by now; the paused bodies' commands."""
+        for robot, lost in self.tell.items():
+            if robot in bench.engines:
+                _lose(bench.engines[robot], lost, now_s, "paused")
+        self.tell = {}
+        last: dict[int, Command] = {}
+        for robot, (start_s, end_s) in self.windows.items():
+            if robot in self.paused and now_s >= end_s:
+                self._resume(robot, bench)
+            elif robot in bench.engines and start_s <= now_s < end_s:
+                self.paused[robot] = bench.engines.pop(robot)
+                self.since[robot] = now_s
+                self.known[robot] = self._lost_now()
+                grasp = self.grasp.get(robot, NO_OBJECT)
+                last[robot] = Command(robot, 1, now_s, (0.0, 0.0, 0.0), grasp)
+            late = robot in self.paused and now_s - self.since[robot] >= self.deadline_s
+            if late and robot not in self.detected:
+                self.detected.add(robot)
+                self.ever_detected.add(robot)
+                for peer in bench.engines.values():
+                    _lose(peer, [robot], now_s, "heartbeat")
+        return last
+
+    def _resume(self, robot: int, bench: Bench) -> None:
+        bench.engines = dict(sorted({**bench.engines, robot: self.paused.pop(robot)}.items()))
+        self.detected.discard(robot)
+        missed = sorted(self._lost_now() - self.known.pop(robot))
+        if missed:
+            self.tell[robot] = missed
+
+    def commanded(self, commands: Mapping[int, Command]) -> None:
+        """Note each robot's grasp, so that a paused body keeps holding what it held."""
+        for robot, command in commands.items():
+            self.grasp[robot] = command.grasp
+
+    def resume_all(self, bench: Bench) -> None:
+        """Put back the engines of robots still paused when the run ended (for the summary)."""
+        for robot in list(self.paused):
+            self._resume(robot, bench)
+
+    def report(self) -> list[list[object]]:
+        """[robot, start_s, end_s, detected] for each pause."""
+        return [
+            [r, round(a, 6), round(b, 6), r in self.ever_detected]
+            for r, (a, b) in self.windows.items()
+        ]
+
+
+def _lose(engine: RoleEngine, lost: Sequence[int], now_s: float, reason: str) -> None:
+    """Tell an engine that peers are lost, as team mode's failure detector does."""
+    for peer in lost:
+        data: dict[str, Scalar] = {"peer": peer, "reason": reason}
+        engine.inject(Event(peer, 1, now_s, engine.robot, PEER_LOST, data=data))
+        engine.forget_peer(peer)
 
 
 def _record_velocity(out: Velocities, obs: dict[int, Observation], bench: Bench) -> None:
