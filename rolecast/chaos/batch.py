@@ -7,8 +7,6 @@ batch loses only the runs in flight. A failing run is shrunk in the worker that 
 
 from __future__ import annotations
 
-import csv
-import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -19,7 +17,7 @@ from rolecast.chaos import faults as fl
 from rolecast.chaos.case import LOSS_MAX, Case, Outcome, run_case
 from rolecast.chaos.generate import FAMILIES
 from rolecast.chaos.shrink import Shrunk, shrink
-from rolecast.experiments.sweep import Executor, read_rows, upgrade_header
+from rolecast.experiments.sweep import Executor, append_rows, read_rows, upgrade_header
 
 FAMILY_ORDER = tuple(FAMILIES)  # run i of a mixed batch is FAMILY_ORDER[i % 3]
 KEY_FIELDS = ("seed", "index", "family", "loss_max")
@@ -154,16 +152,4 @@ def run_batch(
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     pending = todo(jobs, out_csv)
     fields = upgrade_header(out_csv, [*KEY_FIELDS, *ROW_FIELDS])
-    new_file = not out_csv.exists() or out_csv.stat().st_size == 0
-    rows = []
-    with out_csv.open("a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-        if new_file:
-            writer.writeheader()
-        for row in executor.map_unordered(run_job, pending):
-            writer.writerow(row)
-            fh.flush()
-            os.fsync(fh.fileno())
-            rows.append(row)
-            on_row(row)
-    return rows
+    return append_rows(out_csv, fields, executor.map_unordered(run_job, pending), on_row)

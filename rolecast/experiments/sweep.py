@@ -190,17 +190,31 @@ def run_sweep(
     done = {tuple(row.get(k, "") for k in key_names) for row in existing}
     todo = [job for job in jobs if job.key_str() not in done]
     fields = upgrade_header(out_csv, [*key_names, *ROW_FIELDS])
+    append_rows(out_csv, fields, executor.map_unordered(run_job, todo), on_row)
+    return read_rows(out_csv)
+
+
+def append_rows(
+    out_csv: Path,
+    fields: Sequence[str],
+    rows: Iterable[dict[str, Any]],
+    on_row: Callable[[dict[str, Any]], None],
+) -> list[dict[str, Any]]:
+    """Append each row to out_csv as it comes (flushed and synced, so a stopped batch resumes
+    where it was); the rows appended."""
     new_file = not out_csv.exists() or out_csv.stat().st_size == 0
+    written = []
     with out_csv.open("a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         if new_file:
             writer.writeheader()
-        for row in executor.map_unordered(run_job, todo):
+        for row in rows:
             writer.writerow(row)
             fh.flush()
             os.fsync(fh.fileno())
+            written.append(row)
             on_row(row)
-    return read_rows(out_csv)
+    return written
 
 
 def pending(jobs: Iterable[Job], out_csv: Path) -> int:
