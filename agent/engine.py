@@ -23,6 +23,21 @@ Theory of operation
 
 Retransmissions of reliable events come out of the same step. Nothing here reads a clock or
 draws from a global generator, so the same inputs give the same outputs.
+
+*Leases on exclusive modes* (``lease_s``; off when None). Team mode's failure detector declares
+a peer lost once no ``State`` of it was sent within the heartbeat deadline; a task may then
+give a lost robot's exclusive role to another. A robot that was only paused, or is cut off,
+would still be in that role. So a robot holds an exclusive mode only on a lease: every
+``State`` says, per peer, when the latest ``State`` heard from it was sent (``heard``); the
+lease runs until ``lease_s`` after the oldest such confirmation among the peers this robot
+still hears, and only while it hears a strict majority of the team that is not known dead.
+``lease_s`` is set shorter than the heartbeat deadline, so the lease has ended before any peer
+can declare this robot lost: no peer takes over a role whose lease still runs. While the lease
+has lapsed, ``view.lease_valid`` is False, no edge enters an exclusive mode, and an edge that
+leaves one (the task's own lapse edge) is stamped at the moment the lease ended — or at the
+robot's previous step if that was later —, because the robot did nothing in between (it was
+not stepped). Peers forgotten with ``forget_peer(dead=True)`` (their process is gone) count
+for neither the confirmations nor the majority.
 """
 
 from __future__ import annotations
@@ -51,7 +66,7 @@ from agent.automaton.model import (
 )
 from agent.reliable import ReliableChannel
 from wire.body import Command, Observation
-from wire.messages import BROADCAST, ID_MAX, SEQ_MAX, Ack, Event, PeerMessage, State
+from wire.messages import BROADCAST, HEARD_MAX, ID_MAX, SEQ_MAX, Ack, Event, PeerMessage, State
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,8 +204,10 @@ class RoleEngine:
         state_period_s: float | None = 0.1,
         mailbox_ttl_s: float = 1.0,
         rto_s: float = 0.3,
+        lease_s: float | None = None,
     ) -> None:
         self.automaton = automaton
+        self.lease_s = lease_s
         self.robot = robot
         self.peers = tuple(p for p in peers if p != robot)
         self.state_period_s = state_period_s
@@ -217,6 +234,18 @@ class RoleEngine:
         # A valid id lets commands skip re-validation; any other goes the validating way.
         self._fast_commands = type(robot) is int and 0 <= robot <= ID_MAX
         self._last_s: float | None = None
+        self._start_s: float | None = None
+        exclusive = frozenset(automaton.exclusive_modes())
+        self._exclusive = exclusive
+        self._enters_exclusive = frozenset(
+            id(e) for e in automaton.edges if _enters(automaton, e, exclusive)
+        )
+        self._barred: frozenset[int] = frozenset()  # edges that may not fire this step
+        self._heard_s: dict[int, float] = {}  # peer -> send time of its latest State heard
+        self._confirmed_s: dict[int, float] = {}  # peer -> when it last heard this robot
+        self._unheard: set[int] = set()  # forgotten peers (lost, maybe only paused or cut off)
+        self._dead: set[int] = set()  # forgotten peers whose process is gone
+        self._lapsed_s = math.inf  # when the current lease lapse began (inf: lease valid)
         self._next_state_s = 0.0
         self._entered = False
         self.counters: dict[str, int] = {"sent": 0, "unhandled": 0, "self_transitions": 0}
@@ -252,9 +281,12 @@ class RoleEngine:
         mailbox, as if it had been received; it is handled on the next step."""
         self._mailbox.append(_Mail(event, self._last_s if self._last_s is not None else 0.0))
 
-    def forget_peer(self, robot: int) -> None:
-        """Drop a peer's estimate (it died); later broadcasts from it are taken afresh."""
+    def forget_peer(self, robot: int, *, dead: bool = True) -> None:
+        """Drop a peer's estimate (it died, or with dead=False: it is no longer heard);
+        later broadcasts from it are taken afresh (and it counts for the lease again)."""
         self._peers.pop(robot, None)
+        if robot in self.peers:
+            (self._dead if dead else self._unheard).add(robot)
 
     def mirror(self, mode: str, values: Mapping[str, Value]) -> None:
         """Take on a mode and variable values from outside, running no action and no edge.
@@ -285,7 +317,10 @@ class RoleEngine:
         view = self._view
         view.dt_s = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         view.now_s, view.obs, view.msg = now_s, observation, None
+        previous_s = now_s if self._last_s is None else self._last_s
         self._last_s = now_s
+        if self._start_s is None:
+            self._start_s = now_s
         if not self._entered:
             self._entered = True
             for name in self._chain:
@@ -297,6 +332,8 @@ class RoleEngine:
             self._receive(now_s, inbox, step)
         if self._mailbox:
             self._receive_self(step)
+        if self.lease_s is not None:
+            self._check_lease(now_s, previous_s)
         taken = self._discrete(step)
         if self._plan.invariants:
             self._check_invariants(taken, step)
@@ -341,6 +378,8 @@ class RoleEngine:
                 known = self._peers.get(msg.sender)
                 if known is None or msg.seq > known.seq:  # reordered broadcasts are stale
                     self._peers[msg.sender] = msg
+                    if self.lease_s is not None:
+                        self._heard_from(msg)
             elif type(msg) is Ack:
                 if msg.dest == self.robot:
                     self.reliable.on_ack(now_s, msg)
@@ -368,6 +407,42 @@ class RoleEngine:
             detail = f"{old.event.name} from {old.event.sender} in {self._leaf}"
             step.events.append(EngineEvent(now_s, self.robot, "unhandled", detail))
 
+    # -- leases ----------------------------------------------------------------------------
+
+    def _heard_from(self, msg: State) -> None:
+        peer = msg.sender
+        self._heard_s[peer] = max(self._heard_s.get(peer, msg.t_s), msg.t_s)
+        self._unheard.discard(peer)
+        self._dead.discard(peer)
+        for robot, t_s in msg.heard:
+            if robot == self.robot:
+                self._confirmed_s[peer] = max(self._confirmed_s.get(peer, t_s), t_s)
+
+    def lease_until(self) -> float:
+        """When the lease ends (-inf without a majority heard; inf without leases)."""
+        if self.lease_s is None:
+            return math.inf
+        live = [p for p in self.peers if p not in self._dead]
+        heard = [p for p in live if p not in self._unheard]
+        if 2 * (len(heard) + 1) <= len(live) + 1:
+            return -math.inf
+        start_s = self._start_s if self._start_s is not None else 0.0
+        return min((self._confirmed_s.get(p, start_s) for p in heard), default=math.inf) + (
+            self.lease_s
+        )
+
+    def _check_lease(self, now_s: float, previous_s: float) -> None:
+        until_s = self.lease_until()
+        valid = now_s <= until_s
+        self._view.lease_valid = valid
+        if valid:
+            self._lapsed_s = math.inf
+            self._barred = frozenset()
+        else:
+            if self._lapsed_s == math.inf:  # it lapsed since the last step
+                self._lapsed_s = min(now_s, max(previous_s, until_s))
+            self._barred = self._enters_exclusive
+
     # -- transitions -----------------------------------------------------------------------
 
     def _receive_self(self, step: _Step) -> None:
@@ -390,13 +465,18 @@ class RoleEngine:
     def _discrete(self, step: _Step) -> bool:
         view = self._view
         view.msg = None
+        barred = self._barred
         if not self._mailbox:  # receive edges cannot fire: try the others, in the same order
             for edge in self._plan.idle_edges:
+                if barred and id(edge) in barred:
+                    continue
                 if edge.guard is None or edge.guard(view):
                     self._fire(edge, step)
                     return True
             return False
         for edge in self._plan.edges:
+            if barred and id(edge) in barred:
+                continue
             if edge.receive is None:
                 view.msg = None
                 if edge.guard is None or edge.guard(view):
@@ -427,7 +507,8 @@ class RoleEngine:
         keep = _common_prefix(self._chain, target_chain)
         if edge.target in self._chain:  # re-entering an ancestor restarts it
             keep = min(keep, self._chain.index(edge.target))
-        for name in reversed(self._chain[keep:]):
+        left = self._chain[keep:]
+        for name in reversed(left):
             self._run_action(a.modes[name].on_exit, step)
         self._apply_edge(edge, step)
         source = self._leaf
@@ -437,9 +518,10 @@ class RoleEngine:
         for name in target_chain[keep:]:
             self._run_action(a.modes[name].on_entry, step)
         reason = edge.label
-        step.transitions.append(
-            Transition(self._view.now_s, self.robot, source, target_leaf, edge.kind, reason)
-        )
+        t_s = self._view.now_s
+        if self._lapsed_s < t_s and any(m in self._exclusive for m in left):
+            t_s = self._lapsed_s  # leaving an exclusive mode whose lease ended back then
+        step.transitions.append(Transition(t_s, self.robot, source, target_leaf, edge.kind, reason))
 
     def _apply_edge(self, edge: Edge, step: _Step) -> None:
         if edge.reset is not None:
@@ -513,8 +595,22 @@ class RoleEngine:
             pose,
             vel,
             data,
+            self._heard_pairs(),
         )
         step.outbox.append(state)
+
+    def _heard_pairs(self) -> tuple[tuple[int, float], ...]:
+        if self.lease_s is None or not self._exclusive:
+            return ()
+        return tuple(sorted(self._heard_s.items()))[:HEARD_MAX]
+
+
+def _enters(a: Automaton, edge: Edge, exclusive: frozenset[str]) -> bool:
+    """True if taking edge enters an exclusive mode that was not active before."""
+    if edge.kind is EdgeKind.SELF or not exclusive:
+        return False
+    before = set(a.chain(edge.source))
+    return any(m in exclusive and m not in before for m in a.chain(a.leaf_of(edge.target)))
 
 
 def _common_prefix(a: tuple[str, ...], b: tuple[str, ...]) -> int:

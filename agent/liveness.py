@@ -41,6 +41,13 @@ def heartbeat_deadline_s(period_s: float, loss_p: float) -> float:
     return (misses + 1) * period_s  # one more period for the jitter of a real network
 
 
+def lease_s(deadline_s: float, period_s: float) -> float:
+    """The lease on exclusive roles (`agent.engine`) for a heartbeat deadline: two state
+    periods shorter, so that it has lapsed before a peer that ran a little behind in sim time
+    (a robot steps on its latest observation) can declare the holder lost."""
+    return max(period_s, deadline_s - 2.0 * period_s)
+
+
 @dataclass(frozen=True, slots=True)
 class Change:
     """A peer lost (with the reason: "token" or "heartbeat") or back (reason "back")."""

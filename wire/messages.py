@@ -31,6 +31,7 @@ SEQ_MAX = 2**63 - 1
 NAME_LEN_MAX = 64
 DATA_ITEMS_MAX = 64
 STR_LEN_MAX = 256
+HEARD_MAX = 64  # entries of a State's ``heard``
 
 Scalar = bool | int | float | str
 
@@ -89,6 +90,17 @@ def check_data(name: str, data: Mapping[str, Scalar]) -> None:
             raise MessageError(f"{name}[{key}]: must be bool, int, float or str")
 
 
+def check_heard(heard: tuple[tuple[int, float], ...]) -> None:
+    """Raise MessageError unless heard is a short tuple of (robot id, finite time) pairs."""
+    if type(heard) is not tuple or len(heard) > HEARD_MAX:
+        raise MessageError(f"heard: must be a tuple of at most {HEARD_MAX} pairs")
+    for pair in heard:
+        if type(pair) is not tuple or len(pair) != 2:
+            raise MessageError("heard: each item must be a (robot, t_s) pair")
+        check_id("heard robot", pair[0])
+        check_float("heard t_s", pair[1])
+
+
 def check_header(sender: int, seq: int, t_s: float) -> None:
     """Validate the fields every message carries."""
     check_id("sender", sender)
@@ -109,6 +121,9 @@ class State:
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
     data: Mapping[str, Scalar] = field(default_factory=dict)
+    # (peer, t_s): the send time of the latest State this robot heard from each peer, so that
+    # a robot in an exclusive role knows who still hears it (its lease, `agent.engine`).
+    heard: tuple[tuple[int, float], ...] = ()
 
     def __post_init__(self) -> None:
         check_header(self.sender, self.seq, self.t_s)
@@ -117,6 +132,7 @@ class State:
         check_vector("pose", self.pose, 3)
         check_vector("vel", self.vel, 3)
         check_data("data", self.data)
+        check_heard(self.heard)
 
 
 @dataclass(frozen=True, slots=True)

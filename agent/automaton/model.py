@@ -76,7 +76,19 @@ class View:
     The engine owns one view per robot and refreshes it every step; callbacks must not keep it.
     """
 
-    __slots__ = ("cmd", "dt_s", "msg", "now_s", "obs", "params", "peers", "rng", "robot", "vars")
+    __slots__ = (
+        "cmd",
+        "dt_s",
+        "lease_valid",
+        "msg",
+        "now_s",
+        "obs",
+        "params",
+        "peers",
+        "rng",
+        "robot",
+        "vars",
+    )
 
     def __init__(self, robot: int, params: Mapping[str, Any], rng: Random) -> None:
         self.robot = robot
@@ -89,6 +101,7 @@ class View:
         self.msg: Event | None = None
         self.peers: Mapping[int, State] = MappingProxyType({})
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
+        self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
 
     # Typed reads of the automaton's variables. A variable keeps the type of its declared
     # initial value (resets assign values of that type), so these only tell the type checker.
@@ -104,6 +117,11 @@ class View:
     def tuple_var(self, name: str) -> tuple[Any, ...]:
         """A tuple variable's value."""
         return cast(tuple[Any, ...], self.vars[name])
+
+
+def lease_lapsed(view: View) -> bool:
+    """Guard of a task's lapse edge: this robot's lease on exclusive modes has lapsed."""
+    return not view.lease_valid
 
 
 Guard = Callable[[View], bool]

@@ -47,7 +47,7 @@ from typing import Any, Protocol
 
 from agent.automaton.model import EdgeKind
 from agent.engine import RoleEngine, StepResult, Transition
-from agent.liveness import heartbeat_deadline_s
+from agent.liveness import heartbeat_deadline_s, lease_s
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.seeds import child_seed
@@ -126,7 +126,12 @@ def run(
     drops = 0
     velocities: Velocities = {r: [] for r in engines}
     kills = _Kills(kill, binding.engines(sc, opts), engines) if kill else None
-    pauses = _Pauses(pause, engines, kills, _deadline_s(engines, opts)) if pause else None
+    deadline_s = _deadline_s(engines, opts)
+    if kill or pause:  # a failure detector is at work: exclusive roles are held on leases
+        period_s = next(iter(engines.values())).state_period_s or SHELL_HEARTBEAT_PERIOD_S
+        for engine in engines.values():
+            engine.lease_s = lease_s(deadline_s, period_s)
+    pauses = _Pauses(pause, engines, kills, deadline_s) if pause else None
     hooked: Mapping[int, RoleEngine] = engines if kills is None else kills.hooked
     while not world.done and world.t_s < limit_s:
         last: dict[int, Command] = {} if kills is None else kills.due(world, bench)
@@ -269,7 +274,8 @@ class _Pauses:
         """Pause, detect and resume what is due by now; the paused bodies' commands."""
         for robot, lost in self.tell.items():
             if robot in bench.engines:
-                _lose(bench.engines[robot], lost, now_s, "paused")
+                dead = set(self.kills.dead) if self.kills is not None else set()
+                _lose(bench.engines[robot], lost, now_s, "paused", dead)
         self.tell = {}
         last: dict[int, Command] = {}
         for robot, (start_s, end_s) in self.windows.items():
@@ -286,7 +292,7 @@ class _Pauses:
                 self.detected.add(robot)
                 self.ever_detected.add(robot)
                 for peer in bench.engines.values():
-                    _lose(peer, [robot], now_s, "heartbeat")
+                    _lose(peer, [robot], now_s, "heartbeat", set())
         return last
 
     def _resume(self, robot: int, bench: Bench) -> None:
@@ -314,12 +320,15 @@ class _Pauses:
         ]
 
 
-def _lose(engine: RoleEngine, lost: Sequence[int], now_s: float, reason: str) -> None:
-    """Tell an engine that peers are lost, as team mode's failure detector does."""
+def _lose(
+    engine: RoleEngine, lost: Sequence[int], now_s: float, reason: str, dead: set[int]
+) -> None:
+    """Tell an engine that peers are lost, as team mode's failure detector does (the dead
+    ones' processes are gone; the others only went silent)."""
     for peer in lost:
         data: dict[str, Scalar] = {"peer": peer, "reason": reason}
         engine.inject(Event(peer, 1, now_s, engine.robot, PEER_LOST, data=data))
-        engine.forget_peer(peer)
+        engine.forget_peer(peer, dead=peer in dead)
 
 
 def _record_velocity(out: Velocities, obs: dict[int, Observation], bench: Bench) -> None:

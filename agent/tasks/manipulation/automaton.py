@@ -315,7 +315,11 @@ LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
 
 def _take_lead(view: View) -> Mapping[str, Value]:
     reason = LEAD_REASON.get(str(view.vars["offer_reason"]), "goal")
-    assign: dict[str, Value] = {"term": view.int_var("offered"), "prev": _sender(view)}
+    assign: dict[str, Value] = {
+        "term": view.int_var("offered"),
+        "prev": _sender(view),
+        "lapsed": False,
+    }
     if view.vars["offer_reason"] == "return":
         assign.update(since_return_s=0.0, resigned=False)
     return {**assign, "reason": reason}
@@ -379,7 +383,7 @@ def _implicit_took(view: View) -> Mapping[str, Value]:
     prev = _naming_me(view)
     assert prev is not None  # the guard found the namer
     why = str(view.peers[prev].data.get("heir_for", "resign"))  # as an offer's reason would say
-    took: dict[str, Value] = {"term": term, "resigned": False, "prev": prev}
+    took: dict[str, Value] = {"term": term, "resigned": False, "prev": prev, "lapsed": False}
     if why == "return":  # the lead comes back to me after a backup
         took["since_return_s"] = 0.0
     return {**took, "reason": LEAD_REASON.get(why, "goal")}
@@ -541,6 +545,7 @@ def _variables() -> list[Variable]:
         Variable("offer_reason", ""),
         Variable("resigned", False),
         Variable("saw_lead", False),
+        Variable("lapsed", False),  # this robot's lease lapsed while it led (failover)
         Variable("resigned_at_s", 0.0),
         timer("lead_s"),
         timer("wait_s"),

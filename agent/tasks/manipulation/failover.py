@@ -18,13 +18,19 @@ to it, and nothing else changes in the task:
   robot lead a higher term, or the same term with a lower id, steps down to Follow, so the
   overlap ends within one state broadcast.
 * Losses that leave a leader in place are consumed without a transition.
+* Lead is held on a lease (`agent.engine`): a leader whose lease lapses — paused, cut off, or
+  no longer hearing most of the team — returns to Follow at once (``lease_lapsed``), names no
+  heir, and keeps its term. It takes the lead back (``lease_back``) once its lease runs again
+  if no peer leads or waits, and none has a higher term; a higher term seen meanwhile ends
+  that claim (``lapse_superseded``). Entering Lead by any edge needs a running lease, so a
+  robot that was declared lost leads again only after every robot it hears has heard it back.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
-from agent.automaton.model import Edge, EdgeKind, Value, View
+from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
 from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
 
 PEER_LOST = "peer_lost"
@@ -68,7 +74,7 @@ def _not_elect_me(view: View) -> bool:
 def _new_term(view: View) -> Mapping[str, Value]:
     seen = max((s.term for s in view.peers.values()), default=0)
     term = max(view.int_var("term"), view.int_var("offered"), seen) + 1
-    return {"term": term, "reason": "goal", "prev": -1, "resigned": False}
+    return {"term": term, "reason": "goal", "prev": -1, "resigned": False, "lapsed": False}
 
 
 def _outranked(view: View) -> bool:
@@ -93,6 +99,27 @@ def _count_as_pass(view: View) -> Mapping[str, Value]:
     return {"n_pass": view.int_var("n_pass") + 1}
 
 
+def _lapsed(view: View) -> Mapping[str, Value]:
+    return {"lapsed": True, "heir": -1}
+
+
+def _lease_back(view: View) -> bool:
+    """This robot's lease lapsed while it led; nobody has led since, nor taken a higher term."""
+    if not view.vars["lapsed"] or not view.lease_valid:
+        return False
+    term = view.int_var("term")
+    return not any(s.role in HOLDS_LEAD or s.term > term for s in view.peers.values())
+
+
+def _superseded(view: View) -> bool:
+    term = view.int_var("term")
+    return bool(view.vars["lapsed"]) and any(s.term > term for s in view.peers.values())
+
+
+def _claim_dropped(view: View) -> Mapping[str, Value]:
+    return {"lapsed": False}
+
+
 def edges() -> list[Edge]:
     """The failover edges, with priorities that do not clash with the task's own."""
     lost = PEER_LOST
@@ -110,6 +137,12 @@ def edges() -> list[Edge]:
              name="step_down"),
         Edge(LEAD, LEAD, S, priority=14, receive=lost, name="peer_lost_lead"),
         Edge(WAIT, LEAD, R, priority=4, guard=_last_answer, receive=lost, name="taker_lost"),
+        Edge(LEAD, FOLLOW, R, priority=20, guard=lease_lapsed, reset=_lapsed,
+             name="lease_lapsed"),
+        Edge(FOLLOW, LEAD, R, priority=5, guard=_lease_back, reset=_claim_dropped,
+             name="lease_back"),
+        Edge(FOLLOW, FOLLOW, S, priority=16, guard=_superseded, reset=_claim_dropped,
+             name="lapse_superseded"),
         Edge(WAIT, WAIT, S, priority=13, guard=_not_last_answer, receive=lost, reset=_count_as_pass,
              name="lost_pass"),
     ]  # fmt: skip
