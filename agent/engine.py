@@ -412,8 +412,7 @@ class RoleEngine:
     def _heard_from(self, msg: State) -> None:
         peer = msg.sender
         self._heard_s[peer] = max(self._heard_s.get(peer, msg.t_s), msg.t_s)
-        self._unheard.discard(peer)
-        self._dead.discard(peer)
+        self._unheard.discard(peer)  # heard again (a dead one's last words change nothing)
         for robot, t_s in msg.heard:
             if robot == self.robot:
                 self._confirmed_s[peer] = max(self._confirmed_s.get(peer, t_s), t_s)

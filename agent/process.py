@@ -25,7 +25,18 @@ through the same lossy layer; they are not handed to its engine (in bench mode i
 State either), and their link counters are reported apart. A lost
 peer is logged, reported on the trace key, forgotten by the engine and announced to the role
 code by an injected ``peer_lost`` event whose sender is the lost robot; its messages are
-dropped until it is back.
+dropped until it is back. The engine holds exclusive roles on a lease two state periods
+shorter than the deadline (`agent.liveness.lease_s`), so a robot in such a role has given it up
+before any peer can declare it lost; a peer lost by its token (its process is gone) is
+forgotten as dead, one lost by its heartbeat only as unheard (it may be stopped or cut off).
+
+*Stalls.* A robot stopped for a while (SIGSTOP, a host that did not run it) finds, on waking,
+the observations and peer messages of the whole stall queued, in an order across connections
+that Zenoh does not promise: stepping each old observation in turn would act on stale
+positions and judge its peers' heartbeats before their queued States are in. So when an
+observation comes more than ``STALL_WALL_S`` of wall time after the previous one, the robot
+steps none for ``CATCH_UP_WALL_S``, takes in everything that arrives meanwhile, and then steps
+the newest observation only (counted: ``stalls``, ``obs_skipped``).
 
 *Start and end.* A robot declares its ready token (``wire.team.ready_key``) once it has
 subscribed and sees the world's token and those of the peers it expects; the world starts sim
@@ -56,7 +67,7 @@ from typing import Any, Protocol
 
 from agent.engine import EngineEvent, RoleEngine, StepResult, Transition
 from agent.latency import Histogram
-from agent.liveness import Change, Liveness
+from agent.liveness import Change, Liveness, lease_s
 from netem.bus import LossyBus
 from netem.link import LinkCounters
 from netem.net import Netem
@@ -95,6 +106,8 @@ HOLD_MAX_S = 1.0
 KEPT_MAX = 20_000  # reports kept for resending (a few MB at most)
 PROBE_KEY = "tx_wall_s"  # stamped into State data when probing latency
 HEARTBEAT_PERIOD_S = 0.25  # sim s, for tasks whose engine broadcasts no states
+STALL_WALL_S = 0.5  # wall time between two observations after which the robot was stalled
+CATCH_UP_WALL_S = 0.2  # then this long taking in the backlog before the next step
 
 
 class TeamBus(Protocol):
@@ -229,13 +242,25 @@ class RobotProcess:
         inner = _ProbedBus(bus, self.latency, wall_clock) if cfg.probe else bus
         self.lossy = LossyBus(inner, netem, cfg.robot)
         self.liveness = Liveness(engine.peers, cfg.deadline_s)
+        if engine.lease_s is None:
+            period_s = engine.state_period_s or cfg.heartbeat_period_s
+            engine.lease_s = lease_s(cfg.deadline_s, period_s)
         self.reporter = Reporter(bus, cfg.team, cfg.robot)
         unknown = sorted(set(cfg.mirror) - set(engine.vars))
         if unknown:
             raise ValueError(f"robot {cfg.robot}: mirror: no engine variable {unknown[0]!r}")
         # The (mode, mirrored values) last reported; None before the first step's report.
         self._mirrored: tuple[str, tuple[MirrorValue, ...]] | None = None
-        self.counters = {"steps": 0, "obs_stale": 0, "spoofed": 0, "from_lost": 0}
+        self.counters = {
+            "steps": 0,
+            "obs_stale": 0,
+            "spoofed": 0,
+            "from_lost": 0,
+            "stalls": 0,
+            "obs_skipped": 0,
+        }
+        self._obs_wall_s: float | None = None  # when the latest observation arrived
+        self._backlog: Observation | None = None  # the newest observation while catching up
         self.exit_code = 0
         self.step_s_max = self.step_s_total = 0.0  # wall time inside steps, for the benchmark
         self._inbox: list[PeerMessage] = []
@@ -362,6 +387,28 @@ class RobotProcess:
         if not self._started.is_set():
             self._started.set()
             self._cpu0_s, self._wall0_s = time.process_time(), time.monotonic()
+        if self._backlog is not None:  # catching up after a stall: keep only the newest
+            self.counters["obs_skipped"] += 1
+            if obs.t_s >= self._backlog.t_s:
+                self._backlog = obs
+            return
+        wall_s = time.monotonic()
+        stalled = self._obs_wall_s is not None and wall_s - self._obs_wall_s > STALL_WALL_S
+        self._obs_wall_s = wall_s
+        if stalled and self._loop is not None:
+            self.counters["stalls"] += 1
+            self._backlog = obs
+            self._loop.call_later(CATCH_UP_WALL_S, self._caught_up)
+            return
+        self._step(obs)
+
+    def _caught_up(self) -> None:
+        self.bus.flush()  # what is queued yet (peer messages, newer observations) comes first
+        obs, self._backlog = self._backlog, None
+        self._obs_wall_s = time.monotonic()
+        if obs is None or self._done.is_set() or obs.t_s < self.lossy.now_s:
+            return
+        log.warning("robot %d: stalled; resumes at t=%.2f s", self.cfg.robot, obs.t_s)
         self._step(obs)
 
     def _step(self, obs: Observation) -> None:
@@ -470,7 +517,7 @@ class RobotProcess:
         log.warning("robot %d: peer %d lost (%s) at t=%.2f s", me, peer, change.reason, change.t_s)
         data: dict[str, Scalar] = {"peer": peer, "reason": change.reason}
         self.engine.inject(Event(peer, next(self._seq), change.t_s, me, PEER_LOST, data=data))
-        self.engine.forget_peer(peer)
+        self.engine.forget_peer(peer, dead=change.reason == "token")
         self.reporter.send(REPORT_PEER_LOST, change.t_s, {**data, "wall_s": self._wall()})
 
     # -- the end -----------------------------------------------------------------------------

@@ -582,4 +582,4 @@ def state_data(view: View) -> Mapping[str, Scalar]:
     ux, uy, uw = view.cmd
     heir, why = view.int_var("heir"), str(view.vars["heir_for"])
     return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw, "heir": heir,
-            "heir_for": why}  # fmt: skip
+            "heir_for": why, "lapsed": bool(view.vars["lapsed"])}  # fmt: skip

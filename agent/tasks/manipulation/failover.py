@@ -32,6 +32,7 @@ from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
 from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
+from wire.messages import State
 
 PEER_LOST = "peer_lost"
 HOLDS_LEAD = (LEAD, WAIT)
@@ -43,10 +44,16 @@ def _lost(view: View) -> int:
     return view.msg.sender
 
 
+def holds_lead(state: State) -> bool:
+    """The peer holds the lead: it leads, waits with an offer outstanding, or its lease on
+    Lead lapsed and it has not given up its claim (it takes the lead back when it can)."""
+    return state.role in HOLDS_LEAD or state.data.get("lapsed") is True
+
+
 def lead_gone(view: View) -> bool:
-    """No surviving peer holds the lead (Lead, or Wait with an offer outstanding)."""
+    """No surviving peer holds the lead."""
     lost = _lost(view)
-    return not any(s.role in HOLDS_LEAD and s.sender != lost for s in view.peers.values())
+    return not any(holds_lead(s) and s.sender != lost for s in view.peers.values())
 
 
 def lowest_survivor(view: View) -> bool:
@@ -108,7 +115,7 @@ def _lease_back(view: View) -> bool:
     if not view.vars["lapsed"] or not view.lease_valid:
         return False
     term = view.int_var("term")
-    return not any(s.role in HOLDS_LEAD or s.term > term for s in view.peers.values())
+    return not any(holds_lead(s) or s.term > term for s in view.peers.values())
 
 
 def _superseded(view: View) -> bool:
