@@ -1,0 +1,109 @@
+"""Leases on exclusive modes (`agent.engine`): who still hears the holder decides how long it
+may hold the mode, a lapse is stamped when the lease ended, and no edge enters an exclusive
+mode while the lease has lapsed."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.automaton import Automaton, Edge, EdgeKind, Mode, View
+from agent.automaton.model import lease_lapsed
+from agent.engine import RoleEngine
+from wire.codec import DecodeError, decode, encode
+from wire.messages import MessageError, State
+
+R = EdgeKind.REALLOCATION
+LEASE_S = 0.5
+
+
+def _always(view: View) -> bool:
+    return True
+
+
+def automaton(*, retake: bool = True) -> Automaton:
+    """Lead (exclusive) lapses to Follow; Follow takes Lead whenever it may."""
+    edges = [Edge("Lead", "Follow", R, priority=9, guard=lease_lapsed, name="lapsed")]
+    if retake:
+        edges.append(Edge("Follow", "Lead", R, priority=1, guard=_always, name="retake"))
+    modes = [Mode("Lead", exclusive=True), Mode("Follow", terminal=not retake)]
+    return Automaton("lease", modes, edges)
+
+
+def leader(team: tuple[int, ...] = (1, 2), **kw: object) -> RoleEngine:
+    a = automaton(**kw)  # type: ignore[arg-type]
+    return RoleEngine(a, 1, team, initial="Lead", lease_s=LEASE_S)
+
+
+def confirm(sender: int, seq: int, t_s: float, heard_s: float) -> State:
+    """A peer's State saying it heard robot 1's State sent at heard_s."""
+    return State(sender, seq, t_s, "Follow", heard=((1, heard_s),))
+
+
+def test_the_lease_runs_from_the_oldest_confirmation_and_the_lapse_is_stamped_when_it_ended() -> None:
+    e = leader()
+    e.step(0.0, None, [confirm(2, 1, 0.0, 0.0)])
+    e.step(0.1, None, [confirm(2, 2, 0.1, 0.1)])  # lease until 0.6
+    for now in (0.2, 0.3, 0.4, 0.5, 0.6):
+        assert e.step(now, None, []).transitions == (), now  # still held (no confirmations)
+    out = e.step(0.7, None, [])
+    assert e.mode == "Follow"
+    assert [(t.t_s, t.reason) for t in out.transitions] == [(0.6, "lapsed")]
+
+
+def test_a_paused_holder_gave_the_mode_up_when_its_lease_ended_not_when_it_woke() -> None:
+    e = leader(retake=False)
+    e.step(0.0, None, [confirm(2, 1, 0.0, 0.0)])
+    e.step(1.0, None, [confirm(2, 2, 1.0, 0.9)])  # lease until 1.4
+    out = e.step(6.0, None, [])  # stopped for 5 s
+    assert [(t.t_s, t.source, t.target) for t in out.transitions] == [(1.4, "Lead", "Follow")]
+
+
+def test_no_edge_enters_an_exclusive_mode_until_the_peers_confirm_again() -> None:
+    e = leader()
+    e.step(0.0, None, [confirm(2, 1, 0.0, 0.0)])
+    e.step(1.0, None, [])  # lapsed at 0.5
+    assert e.mode == "Follow"
+    for now in (1.1, 1.2):
+        e.step(now, None, [confirm(2, int(now * 10), now, 0.3)])  # stale: heard me at 0.3
+        assert e.mode == "Follow", now
+    out = e.step(1.3, None, [confirm(2, 13, 1.3, 1.2)])
+    assert e.mode == "Lead" and [t.reason for t in out.transitions] == ["retake"]
+
+
+@pytest.mark.parametrize(
+    ("dead", "holds"),
+    [((), False), ((3,), False), ((2, 3), True)],
+    ids=["two-unheard-of-three", "one-dead-one-unheard", "both-dead"],
+)
+def test_a_holder_must_hear_a_strict_majority_of_the_team_not_known_dead(
+    dead: tuple[int, ...], holds: bool
+) -> None:
+    e = leader(team=(1, 2, 3), retake=False)
+    e.step(0.0, None, [confirm(2, 1, 0.0, 0.0), confirm(3, 1, 0.0, 0.0)])
+    for peer in (2, 3):
+        e.forget_peer(peer, dead=peer in dead)  # the others only went silent
+    e.step(0.1, None, [])
+    assert (e.mode == "Lead") is holds
+    assert (e.lease_until() == float("-inf")) is not holds
+
+
+def test_states_say_whom_their_sender_hears_and_bad_pairs_are_refused() -> None:
+    e = leader()
+    out = e.step(0.0, None, [State(2, 1, 0.0, "Follow")])
+    (state,) = [m for m in out.outbox if type(m) is State]
+    assert state.heard == ((2, 0.0),)
+    assert decode(encode(state)) == state
+    with pytest.raises(MessageError):
+        State(1, 1, 0.0, "Lead", heard=((70_000, 0.0),))
+    with pytest.raises(MessageError):
+        State(1, 1, 0.0, "Lead", heard=((2, float("nan")),))
+    bad = encode(State(1, 1, 0.0, "Lead")).replace(b"\x90", b"\x91\x92\x02\xc0", 1)
+    with pytest.raises(DecodeError):
+        decode(bad)
+
+
+def test_without_a_lease_nothing_changes() -> None:
+    e = RoleEngine(automaton(), 1, (1, 2), initial="Lead")
+    out = e.step(0.0, None, [State(2, 1, 0.0, "Follow")])
+    assert e.step(9.0, None, []).transitions == () and e.mode == "Lead"
+    assert all(m.heard == () for m in out.outbox if type(m) is State)
