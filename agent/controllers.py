@@ -129,13 +129,24 @@ def blocking(start: Point, end: Point, points: Sequence[Point], clearance_m: flo
     return best
 
 
+Bounds = tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
+UNBOUNDED: Bounds = (-math.inf, -math.inf, math.inf, math.inf)
+
+
 def plan(
-    start: Point, goal: Point, points: Sequence[Point], clearance_m: float, depth: int = 4
+    start: Point,
+    goal: Point,
+    points: Sequence[Point],
+    clearance_m: float,
+    depth: int = 4,
+    bounds: Bounds = UNBOUNDED,
 ) -> list[Point]:
     """Waypoints from start to goal that keep clearance from the obstacle points.
 
     A blocked segment is split at a detour point beside the first blocking obstacle point, on
-    the side away from it, and both halves are planned again (to a bounded depth).
+    the side away from it, and both halves are planned again (to a bounded depth). Detour
+    points are kept within `bounds` (the arena less the clearance, as far as its walls are
+    known), so that a detour beside an obstacle near a wall does not lead into the wall.
     """
     hit = blocking(start, goal, points, clearance_m)
     if hit < 0 or depth == 0:
@@ -150,7 +161,26 @@ def plan(
     # Nearly head-on, either side would do: take the right one, so the choice does not flip
     # from one replanning to the next.
     side = 1.0 if lateral > 0.2 * clearance_m else -1.0
-    detour = (px + side * nx * 1.5 * clearance_m, py + side * ny * 1.5 * clearance_m)
-    return plan(start, detour, points, clearance_m, depth - 1) + plan(
-        detour, goal, points, clearance_m, depth - 1
+    detour = _detour((px, py), (side * nx, side * ny), clearance_m, bounds)
+    if math.hypot(detour[0] - px, detour[1] - py) < clearance_m:  # a wall leaves no room
+        other = _detour((px, py), (-side * nx, -side * ny), clearance_m, bounds)
+        if math.hypot(other[0] - px, other[1] - py) >= clearance_m:
+            detour = other
+    return plan(start, detour, points, clearance_m, depth - 1, bounds) + plan(
+        detour, goal, points, clearance_m, depth - 1, bounds
     )
+
+
+def _detour(at: Point, normal: Point, clearance_m: float, bounds: Bounds) -> Point:
+    """The detour point beside obstacle point `at`, along `normal`, within bounds."""
+    return _within(
+        (at[0] + normal[0] * 1.5 * clearance_m, at[1] + normal[1] * 1.5 * clearance_m), bounds
+    )
+
+
+def _within(point: Point, bounds: Bounds) -> Point:
+    """The point moved into bounds (to the middle of an axis whose bounds cross)."""
+    x0, y0, x1, y1 = bounds
+    x = (x0 + x1) / 2.0 if x0 > x1 else min(max(point[0], x0), x1)
+    y = (y0 + y1) / 2.0 if y0 > y1 else min(max(point[1], y0), y1)
+    return x, y

@@ -39,7 +39,7 @@ def confirm(sender: int, seq: int, t_s: float, heard_s: float) -> State:
     return State(sender, seq, t_s, "Follow", heard=((1, heard_s),))
 
 
-def test_the_lease_runs_from_the_oldest_confirmation_and_the_lapse_is_stamped_when_it_ended() -> None:
+def test_the_lease_runs_from_the_oldest_confirmation_and_a_lapse_is_stamped_when_it_ended() -> None:
     e = leader()
     e.step(0.0, None, [confirm(2, 1, 0.0, 0.0)])
     e.step(0.1, None, [confirm(2, 2, 0.1, 0.1)])  # lease until 0.6

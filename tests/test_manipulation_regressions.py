@@ -6,6 +6,12 @@
 * Implicit resignation under loss did not finish (9 of 25 seeds at loss 0.3, 5 of 25 at 0.6):
   a leader that had taken the lead back was pressed against the obstacle and kept driving.
   A leader that drives without moving for ``wedge_s_max`` now resigns.
+* Generated layouts that nobody tuned timed out without any fault (``rolecast chaos``,
+  root seed 1): the planner went round the arena's walls as if they were obstacles and led
+  detours into them; a formation lagging behind a holonomic leader held it still for good;
+  unicycles abreast of the leader steered apart under eqs. 7-8, which are for tandems; a
+  holonomic follower read a unicycle leader's forward speed as a world-frame velocity; a
+  unicycle leader turning on the spot inside the formation never counted as wedged.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from agent.automaton.model import View
 from agent.tasks import manipulation
 from agent.tasks.manipulation.automaton import _implicit_take
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
+from rolecast.chaos import faults as fl
+from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute
 from rolecast.sim.world_run import RunOptions, run_file
 from wire.messages import State
 
@@ -91,3 +99,25 @@ def test_the_heir_takes_over_without_a_felt_stall_once_the_resigner_has_given_up
     assert not _implicit_take(_follower(4, waiting, stall_s=0.0)), "a wait in progress: feel it"
     given_up = {**waiting, 1: _state(1, FOLLOW, 2, 4)}  # back_s over, nobody took the lead
     assert _implicit_take(_follower(4, given_up, stall_s=0.0))
+
+
+# Chaos batch seed 1, manipulation: each timed out fault-free before (the cause in brackets).
+UNTUNED = {
+    5: "5 unicycles, box by the wall (walls as obstacles; a pivot the formation blocks)",
+    16: "3 mixed, holonomic leader held back by its lagging formation",
+    23: "6 mixed, a detour led into the wall",
+    94: "3 mixed, two unicycles abreast at the front steered apart",
+    102: "6 unicycles abreast",
+    136: "3 mixed, implicit",
+}
+
+
+@pytest.mark.parametrize("index", sorted(UNTUNED))
+def test_generated_layouts_complete_without_faults(index: int) -> None:
+    case = Case(1, index, "manipulation")
+    drawn = draw(case)
+    clean = Drawn(drawn.gen, fl.FaultPlan(heal_s=0.0), round(bound_s(drawn.gen), 2))
+    summary = execute(clean, case.seed("run")).summary
+    what = f"{UNTUNED[index]}: rolecast chaos --replay 1:{index} --family manipulation --drop all"
+    assert summary["completed"], f"{summary['end_reason']} at {summary['sim_time_s']} s; {what}"
+    assert summary["two_leaders"] == 0, what

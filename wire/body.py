@@ -26,6 +26,9 @@ from wire.messages import (
 )
 
 NO_OBJECT = -1
+# An obstacle seen with an id from here on is an arena wall, side = id - WALL_ID_BASE
+# (0 bottom, 1 right, 2 top, 3 left); its point is the wall's nearest point.
+WALL_ID_BASE = 65_000
 SEEN_MAX = 256
 
 EVENT_GRASPED = "grasped"

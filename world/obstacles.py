@@ -15,8 +15,8 @@ import numpy as np
 
 from scenarios.geometry import Circle, obstacle_footprint
 from scenarios.schema import Scenario
+from wire.body import WALL_ID_BASE
 
-WALL_ID_BASE = 65_000
 CELLS_MAX = 40_000
 
 Point = tuple[float, float]

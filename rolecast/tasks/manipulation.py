@@ -81,6 +81,7 @@ def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
         "sensing_m": {r: t.sensing_radius_m for r, t in types.items()},
         "turn_radius_m": {r: t.turn_radius_m_min for r, t in types.items()},
         "heading0_rad": obj.pose[2],
+        "arena": (0.0, 0.0, sc.arena.width_m, sc.arena.height_m),  # the map's extent
     }
     params.pop("object", None)
     return params

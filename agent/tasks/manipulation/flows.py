@@ -4,8 +4,9 @@ Task parameters (``view.params``), set by the composition root from the scenario
 ``team`` (ids), ``box`` (object id), ``goal`` (x_min, y_min, x_max, y_max), ``offsets``
 ({id: (dx, dy)}: each robot's place relative to the box centre once docked), ``dock_xy``
 ({id: (x, y)}), ``holonomic`` ({id: bool}), ``sensing_m`` ({id: m}), ``turn_radius_m``
-({id: m}), ``comm`` ("explicit" | "implicit"), ``dock_order`` ("together" | "turn"), and the
-tunables in ``DEFAULTS``.
+({id: m}), ``arena`` ((x_min, y_min, x_max, y_max): the map's extent), ``comm``
+("explicit" | "implicit"), ``dock_order`` ("together" | "turn"), and the tunables in
+``DEFAULTS``.
 
 The names of the roles (the automaton's modes) are declared here, the module the automaton
 and its failover edges both build on, so that every module of the task spells them alike.
@@ -19,6 +20,8 @@ from typing import Any
 
 from agent.automaton.model import Actuation, View
 from agent.controllers import (
+    UNBOUNDED,
+    Bounds,
     Point,
     blocking,
     follow_holonomic,
@@ -29,8 +32,9 @@ from agent.controllers import (
     plan,
     to_world,
     unicycle_to,
+    wrap,
 )
-from wire.body import ObjectSeen, Observation
+from wire.body import WALL_ID_BASE, ObjectSeen, Observation
 from wire.messages import State
 
 # The modes of the automaton (`agent.tasks.manipulation.automaton`). Traces, scenario files and
@@ -129,15 +133,47 @@ def leader_state(view: View) -> State | None:
     return best
 
 
-def leader_velocity(leader: State) -> tuple[float, float, float]:
-    """The leader's commanded velocity (its estimate of where it goes), from its broadcast."""
+def leader_velocity(view: View, leader: State) -> tuple[float, float, float]:
+    """The leader's commanded velocity in the world frame (vx, vy, omega), from its broadcast.
+
+    A leader broadcasts its own command: a world-frame (vx, vy) for a holonomic drive, a
+    forward speed for a unicycle, turned here by the leader's heading. A follower of another
+    drive than its leader's would otherwise read one frame as the other.
+    """
     d = leader.data
-    return float(d.get("ux", 0.0)), float(d.get("uy", 0.0)), float(d.get("uw", 0.0))
+    ux, uy, uw = float(d.get("ux", 0.0)), float(d.get("uy", 0.0)), float(d.get("uw", 0.0))
+    if p(view, "holonomic")[leader.sender]:
+        return ux, uy, uw
+    theta = leader.pose[2]
+    return ux * math.cos(theta), ux * math.sin(theta), uw
+
+
+def leader_heading_speed(view: View, leader: State) -> tuple[float, float]:
+    """The leader's heading and forward speed as a unicycle follower tracks them (eqs. 7-8):
+    a unicycle leader's own; for a holonomic leader, whose heading says nothing of where it
+    goes, the direction and speed of its commanded velocity."""
+    d = leader.data
+    if not p(view, "holonomic")[leader.sender]:
+        return leader.pose[2], float(d.get("ux", 0.0))
+    vx, vy = float(d.get("ux", 0.0)), float(d.get("uy", 0.0))
+    speed = math.hypot(vx, vy)
+    if speed < 0.02:
+        return leader.pose[2], 0.0
+    return math.atan2(vy, vx), speed
 
 
 def obstacle_points(view: View) -> list[Point]:
-    """Nearest points of the obstacles in sight."""
-    return [(o.x, o.y) for o in obs_of(view).obstacles]
+    """Nearest points of the obstacles in sight (walls are not obstacles to go round: the
+    arena is convex, so a straight path between two points in it stays in it)."""
+    return [(o.x, o.y) for o in obs_of(view).obstacles if o.id < WALL_ID_BASE]
+
+
+def arena_bounds(view: View, margin_m: float) -> Bounds:
+    """Where a point keeps margin_m from the arena's walls (``arena``: the map's extent)."""
+    if "arena" not in view.params:
+        return UNBOUNDED
+    x0, y0, x1, y1 = view.params["arena"]
+    return x0 + margin_m, y0 + margin_m, x1 - margin_m, y1 - margin_m
 
 
 def formation_clearance(view: View) -> float:
@@ -150,7 +186,9 @@ def box_path(view: View) -> list[Point]:
     """The leader's plan for the box centre: waypoints to the goal around sensed obstacles."""
     box = box_seen(view)
     start = (box.x, box.y) if box is not None else _my_box_estimate(view)
-    return plan(start, goal_center(view), obstacle_points(view), formation_clearance(view))
+    clearance = formation_clearance(view)
+    bounds = arena_bounds(view, clearance)
+    return plan(start, goal_center(view), obstacle_points(view), clearance, bounds=bounds)
 
 
 def _my_box_estimate(view: View) -> Point:
@@ -219,12 +257,21 @@ def lead_flow(view: View) -> Actuation:
 
 
 def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
+    """Drive along the path (v) and keep this robot's place beside the box centre; the place
+    term may slow the leader along the path by at most half, never stop it: a formation
+    that lags (followers that have not yet felt the pull) would otherwise hold the leader
+    back for good, each waiting for the other."""
     x, y, _ = obs_of(view).pose
     ox, oy = offset(view, view.robot)
     k = float(p(view, "formation_gain"))
-    ux = v[0] + k * (box_xy[0] + ox - x)
-    uy = v[1] + k * (box_xy[1] + oy - y)
-    ux, uy = limit_norm(ux, uy, 1.5 * float(p(view, "speed_mps")))
+    ex, ey = k * (box_xy[0] + ox - x), k * (box_xy[1] + oy - y)
+    speed = math.hypot(v[0], v[1])
+    if speed > 1e-9:
+        along = (ex * v[0] + ey * v[1]) / speed
+        if along < -0.5 * speed:  # take back what brakes beyond half the path speed
+            cut = -0.5 * speed - along
+            ex, ey = ex + cut * v[0] / speed, ey + cut * v[1] / speed
+    ux, uy = limit_norm(v[0] + ex, v[1] + ey, 1.5 * float(p(view, "speed_mps")))
     return Actuation((ux, uy, 0.0), grasp(view))
 
 
@@ -274,7 +321,7 @@ def follow_flow(view: View) -> Actuation:
         u = follow_holonomic(
             obs.pose,
             leader.pose,
-            leader_velocity(leader),
+            leader_velocity(view, leader),
             rel,
             (k, k, 0.0),
             arm_w,
@@ -282,7 +329,53 @@ def follow_flow(view: View) -> Actuation:
         )
         ux, uy = limit_norm(u[0], u[1], 1.5 * float(p(view, "speed_mps")))
         return Actuation((ux, uy, 0.0), grasp(view))
-    return _follow_unicycle(view, leader)
+    if _in_tandem(view, leader):
+        return _follow_unicycle(view, leader)
+    return _follow_unicycle_beside(view, leader)
+
+
+def _in_tandem(view: View, leader: State) -> bool:
+    """This robot's place is behind or ahead of the leader's, along the box's heading (the
+    case of the paper's eqs. 7-8), rather than beside it."""
+    me, them = offset(view, view.robot), offset(view, leader.sender)
+    rx, ry = me[0] - them[0], me[1] - them[1]
+    h0 = float(p(view, "heading0_rad"))
+    along = rx * math.cos(h0) + ry * math.sin(h0)
+    return abs(along) > 0.5 * math.hypot(rx, ry)
+
+
+def _follow_unicycle_beside(view: View, leader: State) -> Actuation:
+    """A unicycle beside the leader tracks its own formation point.
+
+    Eqs. 7-8 make the follower the rear wheel of a bicycle whose front wheel is the leader;
+    beside the leader that has no meaning (two robots abreast would steer apart). Instead the
+    robot's place — its docking offset from the leader's, turned as the leader has turned —
+    moves with the leader's velocity plus the leader's turn rate times the lever arm (a point
+    of one rigid formation); the robot drives that velocity, corrected towards the place,
+    turning to its direction, and relaxes its arm as in eqs. 7-8.
+    """
+    obs = obs_of(view)
+    x, y, th = obs.pose
+    lx, ly, lth = leader.pose
+    vlx, vly, wl = leader_velocity(view, leader)
+    me, them = offset(view, view.robot), offset(view, leader.sender)
+    turn = lth - float(p(view, "heading0_rad"))
+    c, s = math.cos(turn), math.sin(turn)
+    rx, ry = (
+        c * (me[0] - them[0]) - s * (me[1] - them[1]),
+        s * (me[0] - them[0]) + c * (me[1] - them[1]),
+    )
+    k = float(p(view, "unicycle_formation_gain"))
+    dx = vlx - wl * ry + k * (lx + rx - x)
+    dy = vly + wl * rx + k * (ly + ry - y)
+    speed = math.hypot(dx, dy)
+    v = dx * math.cos(th) + dy * math.sin(th) + float(p(view, "arm_gain")) * obs.arm[0]
+    heading = math.atan2(dy, dx) if speed > 0.02 else lth
+    if v < 0.0 and speed > 0.02:  # going backwards: point the tail, not the nose
+        heading = wrap(heading + math.pi)
+    omega = 2.0 * wrap(heading - th) + float(p(view, "arm_gain_lateral")) * obs.arm[1]
+    radius = float(p(view, "turn_radius_m")[view.robot])
+    return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
 
 def _follow_unicycle(view: View, leader: State) -> Actuation:
@@ -293,8 +386,8 @@ def _follow_unicycle(view: View, leader: State) -> Actuation:
     the leader's, turned with the leader's heading), as the paper's other cases do.
     """
     obs = obs_of(view)
-    lx, ly, lth = leader.pose
-    v_l = float(leader.data.get("ux", 0.0))
+    lx, ly, l_pose_th = leader.pose
+    lth, v_l = leader_heading_speed(view, leader)
     me, them = offset(view, view.robot), offset(view, leader.sender)
     distance = max(0.3, math.hypot(me[0] - them[0], me[1] - them[1]))
     u = follow_unicycle(
@@ -306,7 +399,7 @@ def _follow_unicycle(view: View, leader: State) -> Actuation:
         float(p(view, "arm_gain")),
         float(p(view, "arm_gain_lateral")),
     )
-    turn = lth - float(p(view, "heading0_rad"))
+    turn = l_pose_th - float(p(view, "heading0_rad"))  # how far the formation has turned
     c, s = math.cos(turn), math.sin(turn)
     rx, ry = me[0] - them[0], me[1] - them[1]
     tx, ty = lx + c * rx - s * ry - obs.pose[0], ly + s * rx + c * ry - obs.pose[1]
@@ -348,7 +441,7 @@ def unknown_obstacle(view: View) -> Point | None:
 
 
 def _travel_direction(view: View, leader: State) -> Point:
-    vx, vy, _ = leader_velocity(leader)
+    vx, vy, _ = leader_velocity(view, leader)
     speed = math.hypot(vx, vy)
     if speed > 0.05:
         return vx / speed, vy / speed
@@ -403,10 +496,14 @@ def cannot_turn_in_time(view: View) -> bool:
 def wedged(view: View) -> bool:
     """The robot drives but hardly moves (a leader pressed against something, or boxed in):
     speeds compared, a holonomic robot's command being a world-frame (vx, vy), a unicycle's
-    a forward speed."""
+    a forward speed; or a unicycle turns on the spot but hardly turns (the formation holds
+    it)."""
     obs, u = obs_of(view), view.cmd
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
-    return v_cmd > 0.05 and math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
+    if v_cmd > 0.05:
+        return math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
+    w_cmd = 0.0 if holonomic(view) else abs(u[2])
+    return w_cmd > 0.2 and abs(obs.vel[2]) < 0.3 * w_cmd
 
 
 def wedge_rate(view: View) -> float:
