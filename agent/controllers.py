@@ -166,9 +166,10 @@ def plan(
         other = _detour((px, py), (-side * nx, -side * ny), clearance_m, bounds)
         if math.hypot(other[0] - px, other[1] - py) >= clearance_m:
             detour = other
-    return plan(start, detour, points, clearance_m, depth - 1, bounds) + plan(
-        detour, goal, points, clearance_m, depth - 1, bounds
-    )
+    head = plan(start, detour, points, clearance_m, depth - 1, bounds)
+    if ((head[0][0] - start[0]) * ex + (head[0][1] - start[1]) * ey) <= 0.0:
+        head = [detour]  # a way round that starts backwards: head for the detour itself
+    return head + plan(detour, goal, points, clearance_m, depth - 1, bounds)
 
 
 def _detour(at: Point, normal: Point, clearance_m: float, bounds: Bounds) -> Point:

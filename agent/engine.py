@@ -282,11 +282,17 @@ class RoleEngine:
         self._mailbox.append(_Mail(event, self._last_s if self._last_s is not None else 0.0))
 
     def forget_peer(self, robot: int, *, dead: bool = True) -> None:
-        """Drop a peer's estimate (it died, or with dead=False: it is no longer heard);
-        later broadcasts from it are taken afresh (and it counts for the lease again)."""
+        """Drop a peer's estimate: it died (its States still in flight are ignored until
+        ``peer_back``), or with dead=False it is no longer heard (a later State of it is
+        taken afresh, and it counts for the lease again)."""
         self._peers.pop(robot, None)
         if robot in self.peers:
             (self._dead if dead else self._unheard).add(robot)
+
+    def peer_back(self, robot: int) -> None:
+        """A forgotten peer is heard from again (its process came back): take its broadcasts."""
+        self._dead.discard(robot)
+        self._unheard.discard(robot)
 
     def mirror(self, mode: str, values: Mapping[str, Value]) -> None:
         """Take on a mode and variable values from outside, running no action and no edge.
@@ -375,6 +381,8 @@ class RoleEngine:
             if msg.sender == self.robot:
                 continue
             if type(msg) is State:
+                if msg.sender in self._dead:  # sent before it died: its estimate is gone
+                    continue
                 known = self._peers.get(msg.sender)
                 if known is None or msg.seq > known.seq:  # reordered broadcasts are stale
                     self._peers[msg.sender] = msg
@@ -412,7 +420,7 @@ class RoleEngine:
     def _heard_from(self, msg: State) -> None:
         peer = msg.sender
         self._heard_s[peer] = max(self._heard_s.get(peer, msg.t_s), msg.t_s)
-        self._unheard.discard(peer)  # heard again (a dead one's last words change nothing)
+        self._unheard.discard(peer)
         for robot, t_s in msg.heard:
             if robot == self.robot:
                 self._confirmed_s[peer] = max(self._confirmed_s.get(peer, t_s), t_s)

@@ -509,6 +509,7 @@ class RobotProcess:
                 self._lose(change)
             else:
                 log.warning("robot %d: peer %d is back", self.cfg.robot, change.peer)
+                self.engine.peer_back(change.peer)
                 data = {"peer": change.peer, "wall_s": self._wall()}
                 self.reporter.send(REPORT_PEER_BACK, change.t_s, data)
 

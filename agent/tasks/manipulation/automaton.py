@@ -123,6 +123,7 @@ def _count_docked(view: View) -> Mapping[str, Value]:
     lower = view.int_var("docked_lower") + (1 if view.msg.sender < view.robot else 0)
     assign: dict[str, Value] = {"n_docked": view.int_var("n_docked") + 1, "docked_lower": lower}
     assign.update(_better(view, view.msg.sender, d))
+    assign["docked_d"] = (*view.tuple_var("docked_d"), (view.msg.sender, d))
     return assign
 
 
@@ -134,19 +135,37 @@ def _better(view: View, robot: int, d: float) -> dict[str, Value]:
 
 
 def _self_docked(view: View) -> Mapping[str, Value]:
-    return _better(view, view.robot, _distance_to_goal(view))
+    d = _distance_to_goal(view)
+    return {
+        **_better(view, view.robot, d),
+        "docked_d": (*view.tuple_var("docked_d"), (view.robot, d)),
+    }
 
 
 def _all_docked(view: View) -> bool:
-    return view.int_var("n_docked") >= _others(view)
+    """Every teammate has docked, or was lost before it did and is still not heard (it will
+    never say so)."""
+    docked = {r for r, _ in view.tuple_var("docked_d")}
+    gone = [r for r in view.tuple_var("lost") if r not in docked and r not in view.peers]
+    return view.int_var("n_docked") + len(set(gone)) >= _others(view)
+
+
+def _first(view: View) -> int:
+    """The robot closest to the goal (lowest id on a tie) among those docked, but for one
+    lost and not heard since (a robot only paused is heard again, and counts again)."""
+    best = view.int_var("best")
+    if best == view.robot or best in view.peers or best not in view.tuple_var("lost"):
+        return best
+    live = [(d, r) for r, d in view.tuple_var("docked_d") if r == view.robot or r in view.peers]
+    return min(live)[1] if live else view.robot
 
 
 def _elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and view.int_var("best") == view.robot
+    return _all_docked(view) and f.holding(view) and _first(view) == view.robot
 
 
 def _not_elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and view.int_var("best") != view.robot
+    return _all_docked(view) and f.holding(view) and _first(view) != view.robot
 
 
 def _first_leader(view: View) -> Mapping[str, Value]:
@@ -220,7 +239,10 @@ def _must_resign(view: View) -> bool:
 def _resigning(view: View) -> Mapping[str, Value]:
     theta = f.obs_of(view).pose[2]
     heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta), view.peers)
-    return {**_offered(view, _others(view)), **_gave_up(view), "heir": heir, "heir_for": "resign"}
+    # Offered to all, answered by those still heard from: a teammate that died (forgotten by
+    # the failure detector) will never answer, and the leader would wait for it for good.
+    answers = max(1, len(view.peers))
+    return {**_offered(view, answers), **_gave_up(view), "heir": heir, "heir_for": "resign"}
 
 
 def _returning(view: View) -> Mapping[str, Value]:
@@ -264,6 +286,11 @@ def _not_last_pass(view: View) -> bool:
     return _accept_matches(view) and not _last_pass(view)
 
 
+def _untaken(view: View) -> Mapping[str, Value]:
+    """Nobody took the lead: lead on, and do not offer it again before the cooldown."""
+    return {"since_return_s": 0.0}
+
+
 def _implicit_wait_over(view: View) -> bool:
     period = f.p(view, "back_s") if view.vars["resigned"] else f.p(view, "return_back_s")
     return not _explicit(view) and view.float_var("wait_s") >= float(period)
@@ -285,7 +312,8 @@ def _eligible(view: View) -> bool:
     if view.msg.data.get("reason") != "resign":
         return True
     hx, hy = float(view.msg.data.get("hx", 1.0)), float(view.msg.data.get("hy", 0.0))
-    return f.best_placed_for_backup(view, view.msg.sender, hx, hy) == view.robot
+    alive = {*view.peers, view.robot}  # as the resigner names its heir: among those heard
+    return f.best_placed_for_backup(view, view.msg.sender, hx, hy, alive) == view.robot
 
 
 def _accept_offer(view: View) -> bool:
@@ -473,7 +501,8 @@ def _wait_edges() -> list[Edge]:
         Edge(WAIT, DONE, A, priority=9, guard=f.box_in_goal, name="delivered_waiting"),
         Edge(WAIT, FOLLOW, X, priority=3, guard=_accept_matches, receive="accept",
              reset=_take_accepted, send=_reply("confirm"), emits=("confirm",), name="accepted"),
-        Edge(WAIT, LEAD, X, priority=2, guard=_last_pass, receive="pass", name="no_taker"),
+        Edge(WAIT, LEAD, X, priority=2, guard=_last_pass, receive="pass", reset=_untaken,
+             name="no_taker"),
         Edge(WAIT, FOLLOW, X, priority=1, guard=_implicit_wait_over, reset=_implicit_gave,
              name="implicit_gave"),
         Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
@@ -535,6 +564,8 @@ def _variables() -> list[Variable]:
     return [
         *(Variable(name, 0) for name in ints),
         Variable("best", -1),
+        Variable("docked_d", ()),  # (robot, distance to the goal) of each docked robot
+        Variable("lost", ()),  # teammates lost while docking (failover)
         Variable("prev", -1),
         Variable("heir", -1),  # whom this robot, leaving Lead, names to take over (implicit)
         Variable("heir_for", ""),  # and why: request, return or resign, as an offer says

@@ -17,7 +17,9 @@ to it, and nothing else changes in the task:
 * Robots whose views of the survivors differ may both take Lead. A leader that sees another
   robot lead a higher term, or the same term with a lower id, steps down to Follow, so the
   overlap ends within one state broadcast.
-* Losses that leave a leader in place are consumed without a transition.
+* Losses that leave a leader in place are consumed without a transition; a loss while
+  docking is noted (``lost``), so the team does not wait for that robot to dock, nor elect
+  it first leader.
 * Lead is held on a lease (`agent.engine`): a leader whose lease lapses — paused, cut off, or
   no longer hearing most of the team — returns to Follow at once (``lease_lapsed``), names no
   heir, and keeps its term. It takes the lead back (``lease_back``) once its lease runs again
@@ -31,7 +33,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
-from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
+from agent.tasks.manipulation.flows import ACCEPT, DOCK, DOCKED, FOLLOW, LEAD, WAIT
 from wire.messages import State
 
 PEER_LOST = "peer_lost"
@@ -127,10 +129,17 @@ def _claim_dropped(view: View) -> Mapping[str, Value]:
     return {"lapsed": False}
 
 
+def _note_lost(view: View) -> Mapping[str, Value]:
+    return {"lost": (*view.tuple_var("lost"), _lost(view))}
+
+
 def edges() -> list[Edge]:
     """The failover edges, with priorities that do not clash with the task's own."""
     lost = PEER_LOST
     return [
+        Edge(DOCK, DOCK, S, priority=11, receive=lost, reset=_note_lost, name="lost_docking"),
+        Edge(DOCKED, DOCKED, S, priority=11, receive=lost, reset=_note_lost,
+             name="lost_while_docked"),
         Edge(FOLLOW, LEAD, R, priority=4, guard=_elect_me, receive=lost, reset=_new_term,
              name="leader_lost"),
         Edge(FOLLOW, FOLLOW, S, priority=15, guard=_not_elect_me, receive=lost,
