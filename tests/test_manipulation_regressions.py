@@ -12,6 +12,11 @@
   unicycles abreast of the leader steered apart under eqs. 7-8, which are for tandems; a
   holonomic follower read a unicycle leader's forward speed as a world-frame velocity; a
   unicycle leader turning on the spot inside the formation never counted as wedged.
+* Chaos runs that kept enough robots but did not finish once the faults healed, or had two
+  leaders: a killed leader's last States, still in flight, made it look alive for good; the
+  team kept waiting for a robot killed before it docked; a resignation waited for the answer
+  of a dead robot, then offered the backup to it, and resigned again at once; a leader paused
+  while the others elected a new one still led when it woke (now: leases, `agent.engine`).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from agent.tasks import manipulation
 from agent.tasks.manipulation.automaton import _implicit_take
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
 from rolecast.chaos import faults as fl
-from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute
+from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
 from rolecast.sim.world_run import RunOptions, run_file
 from wire.messages import State
 
@@ -121,3 +126,20 @@ def test_generated_layouts_complete_without_faults(index: int) -> None:
     what = f"{UNTUNED[index]}: rolecast chaos --replay 1:{index} --family manipulation --drop all"
     assert summary["completed"], f"{summary['end_reason']} at {summary['sim_time_s']} s; {what}"
     assert summary["two_leaders"] == 0, what
+
+
+CHAOS = {
+    33: "a paused leader woke still leading",
+    63: "a killed leader's last States kept the lapsed leader from leading again",
+    103: "a resignation waited for a dead robot's answer",
+    140: "pause and partition: the woken leader led beside the new one",
+    165: "a robot killed before docking: the others waited for it",
+}
+
+
+@pytest.mark.parametrize("index", sorted(CHAOS))
+def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(index: int) -> None:
+    outcome = run_case(Case(1, index, "manipulation"), baseline=False)
+    what = f"{CHAOS[index]}: {outcome.case.replay()}"
+    assert not outcome.violations, (outcome.violations, what)
+    assert outcome.liveness == "ok", what

@@ -1,8 +1,8 @@
 """The world: 2D physics of robots, compliant arms and objects (pymunk only in `physics`),
 sensing, and the sans-IO `WorldSim`."""
 
+from wire.body import WALL_ID_BASE
 from world.drive import DriveLimits, limit_command, ramp
-from world.obstacles import WALL_ID_BASE
 from world.sim import (
     NO_COMMANDS,
     TIMEOUT,

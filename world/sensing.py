@@ -21,7 +21,8 @@ import math
 import numpy as np
 
 from scenarios.schema import Scenario
-from world.obstacles import WALL_ID_BASE, ObstacleGrid, static_obstacles
+from wire.body import WALL_ID_BASE
+from world.obstacles import ObstacleGrid, static_obstacles
 
 __all__ = ["WALL_ID_BASE", "ObstacleHit", "Scan", "Sensor", "in_rect"]
 

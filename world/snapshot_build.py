@@ -6,8 +6,8 @@ import numpy as np
 
 from scenarios.geometry import Circle, obstacle_footprint
 from scenarios.schema import BoxObject, Scenario
+from wire.body import WALL_ID_BASE
 from world.drive import SetPoint
-from world.obstacles import WALL_ID_BASE
 from world.physics import Physics
 from world.snapshot import ArmState, ObjectState, ObstacleShape, RobotState, Snapshot, WorldEvent
 

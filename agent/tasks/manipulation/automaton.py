@@ -123,8 +123,22 @@ def _count_docked(view: View) -> Mapping[str, Value]:
     lower = view.int_var("docked_lower") + (1 if view.msg.sender < view.robot else 0)
     assign: dict[str, Value] = {"n_docked": view.int_var("n_docked") + 1, "docked_lower": lower}
     assign.update(_better(view, view.msg.sender, d))
-    assign["docked_d"] = (*view.tuple_var("docked_d"), (view.msg.sender, d))
-    return assign
+    return {**assign, "docked_d": _with_distance(view, view.msg.sender, d)}
+
+
+def _with_distance(view: View, robot: int, d: float) -> Value:
+    """``docked_d`` (flat: robot, distance, robot, distance, ...) with (robot, d) added."""
+    return (*view.tuple_var("docked_d"), float(robot), d)
+
+
+def _docked(view: View) -> list[tuple[int, float]]:
+    """(robot, distance to the goal) of each robot known to have docked."""
+    flat = view.tuple_var("docked_d")
+    return [(int(flat[i]), float(flat[i + 1])) for i in range(0, len(flat), 2)]
+
+
+def _lost_ids(view: View) -> set[int]:
+    return {int(r) for r in view.tuple_var("lost")}
 
 
 def _better(view: View, robot: int, d: float) -> dict[str, Value]:
@@ -136,27 +150,24 @@ def _better(view: View, robot: int, d: float) -> dict[str, Value]:
 
 def _self_docked(view: View) -> Mapping[str, Value]:
     d = _distance_to_goal(view)
-    return {
-        **_better(view, view.robot, d),
-        "docked_d": (*view.tuple_var("docked_d"), (view.robot, d)),
-    }
+    return {**_better(view, view.robot, d), "docked_d": _with_distance(view, view.robot, d)}
 
 
 def _all_docked(view: View) -> bool:
     """Every teammate has docked, or was lost before it did and is still not heard (it will
     never say so)."""
-    docked = {r for r, _ in view.tuple_var("docked_d")}
-    gone = [r for r in view.tuple_var("lost") if r not in docked and r not in view.peers]
-    return view.int_var("n_docked") + len(set(gone)) >= _others(view)
+    docked = {r for r, _ in _docked(view)}
+    gone = [r for r in _lost_ids(view) if r not in docked and r not in view.peers]
+    return view.int_var("n_docked") + len(gone) >= _others(view)
 
 
 def _first(view: View) -> int:
     """The robot closest to the goal (lowest id on a tie) among those docked, but for one
     lost and not heard since (a robot only paused is heard again, and counts again)."""
     best = view.int_var("best")
-    if best == view.robot or best in view.peers or best not in view.tuple_var("lost"):
+    if best == view.robot or best in view.peers or best not in _lost_ids(view):
         return best
-    live = [(d, r) for r, d in view.tuple_var("docked_d") if r == view.robot or r in view.peers]
+    live = [(d, r) for r, d in _docked(view) if r == view.robot or r in view.peers]
     return min(live)[1] if live else view.robot
 
 
@@ -564,8 +575,8 @@ def _variables() -> list[Variable]:
     return [
         *(Variable(name, 0) for name in ints),
         Variable("best", -1),
-        Variable("docked_d", ()),  # (robot, distance to the goal) of each docked robot
-        Variable("lost", ()),  # teammates lost while docking (failover)
+        Variable("docked_d", ()),  # robot, distance to the goal, ... of each docked robot
+        Variable("lost", ()),  # the ids of teammates lost while docking (failover)
         Variable("prev", -1),
         Variable("heir", -1),  # whom this robot, leaving Lead, names to take over (implicit)
         Variable("heir_for", ""),  # and why: request, return or resign, as an offer says

@@ -130,7 +130,7 @@ def _claim_dropped(view: View) -> Mapping[str, Value]:
 
 
 def _note_lost(view: View) -> Mapping[str, Value]:
-    return {"lost": (*view.tuple_var("lost"), _lost(view))}
+    return {"lost": (*view.tuple_var("lost"), float(_lost(view)))}
 
 
 def edges() -> list[Edge]:
