@@ -9,6 +9,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from agent.engine import RoleEngine
+from agent.liveness import heartbeat_deadline_s
 from agent.spec import EngineSpec
 from agent.tasks import manipulation
 from agent.tasks.manipulation import flows
@@ -87,6 +88,9 @@ def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
+STATE_PERIOD_S = 0.1  # the engines' state broadcast period (EngineSpec's default)
+
+
 class ManipulationBinding(Binding):
     """Paper §5: a team carries one box to the goal."""
 
@@ -96,7 +100,11 @@ class ManipulationBinding(Binding):
 
     def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]:
         """Every robot's manipulation engine, as data."""
-        params = engine_params(sc, {"comm": opts.comm, **opts.params})
+        # News of the leader is stale once a failure detector would call the silence a
+        # loss of the leader rather than of messages (the heartbeat deadline at this loss).
+        stale_s = heartbeat_deadline_s(STATE_PERIOD_S, opts.loss_p)
+        given = {"comm": opts.comm, "estimate_stale_s": stale_s, **opts.params}
+        params = engine_params(sc, given)
         team = params["team"]
         return {r: self.spec(r, team, params, opts.seed, manipulation.initial_mode) for r in team}
 

@@ -69,6 +69,7 @@ DEFAULTS: Mapping[str, Any] = {
     "return_back_s": 2.5,
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
+    "estimate_stale_s": 1.0,  # a follower's news of the leader older than this: yield to the arm
 }
 
 
@@ -313,6 +314,8 @@ def follow_flow(view: View) -> Actuation:
         if p(view, "comm") == "implicit":
             return Actuation(view.cmd, grasp(view))  # keep pushing as the last leader asked
         return hold_flow(view)
+    if view.now_s - leader.t_s > float(p(view, "estimate_stale_s")):
+        return _yield_to_arm(view)
     if holonomic(view):
         me, them = offset(view, view.robot), offset(view, leader.sender)
         rel = (me[0] - them[0], me[1] - them[1])
@@ -374,6 +377,26 @@ def _follow_unicycle_beside(view: View, leader: State) -> Actuation:
     if v < 0.0 and speed > 0.02:  # going backwards: point the tail, not the nose
         heading = wrap(heading + math.pi)
     omega = 2.0 * wrap(heading - th) + float(p(view, "arm_gain_lateral")) * obs.arm[1]
+    radius = float(p(view, "turn_radius_m")[view.robot])
+    return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
+
+
+def _yield_to_arm(view: View) -> Actuation:
+    """Follow the box by the arm alone: move so as to relax it, as far as the drive allows.
+
+    A follower whose latest news of the leader is older than ``estimate_stale_s`` (its
+    broadcasts lost, or the leader cut off) would otherwise drive to where the leader was:
+    while the leader drives on, the arms stretch until a grasp breaks. Yielding to the arm,
+    the follower goes where the box pulls it, as the paper's implicit communication does.
+    """
+    obs = obs_of(view)
+    k = float(p(view, "arm_gain"))
+    if holonomic(view):
+        ax, ay = to_world(obs.pose, obs.arm[0], obs.arm[1])
+        ux, uy = limit_norm(k * ax, k * ay, 1.5 * float(p(view, "speed_mps")))
+        return Actuation((ux, uy, 0.0), grasp(view))
+    v = k * obs.arm[0]
+    omega = float(p(view, "arm_gain_lateral")) * obs.arm[1]
     radius = float(p(view, "turn_radius_m")[view.robot])
     return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
