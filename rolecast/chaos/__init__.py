@@ -26,4 +26,10 @@ with ``--drop`` and ``--robots`` for the shrunk case). A batch (`batch`) writes 
 run, resumable, through `rolecast.experiments.sweep`'s executor; `report` sums the rows and
 `render` prints them. Nothing here is imported by the mechanism: only `rolecast.cli` imports
 this package.
+
+Team mode (``rolecast chaos --team``: `team`, `team_faults`, `team_batch`) runs run i's
+scenario (manipulation or patrol) as a real team of processes over Zenoh instead, with faults
+on the processes (a robot stopped with SIGSTOP and resumed with SIGCONT, a robot killed with
+SIGKILL) and a cut link between two robots (``rolecast robot --cut``), and judges the world's
+summary by the same invariants where a summary has them; one team at a time, not shrunk.
 """

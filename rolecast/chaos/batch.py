@@ -11,11 +11,12 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import LOSS_MAX, Case, Outcome, run_case
 from rolecast.chaos.generate import FAMILIES
+from rolecast.chaos.invariants import Violation
 from rolecast.chaos.shrink import Shrunk, shrink
 from rolecast.experiments.sweep import Executor, append_rows, read_rows, upgrade_header
 
@@ -76,7 +77,29 @@ def jobs_for(
     return [Job(Case(root, i, family_of(family, i), loss_max=loss_max), shrink) for i in indices]
 
 
-def status(outcome: Outcome) -> str:
+class Judged(Protocol):
+    """A judged run, bench or team mode: its violations, liveness and fault-free baseline."""
+
+    @property
+    def violations(self) -> Sequence[Violation]: ...
+
+    @property
+    def liveness(self) -> str: ...
+
+    @property
+    def baseline(self) -> str: ...
+
+
+class Keyed(Protocol):
+    """A job of a batch: its row's key, as it reads back from the CSV."""
+
+    def key(self) -> tuple[str, ...]: ...
+
+
+K = TypeVar("K", bound=Keyed)
+
+
+def status(outcome: Judged) -> str:
     """The run's verdict: unsafe, liveness (failed, fault-free it completes), no-fault-fail
     (it fails fault-free too), exempt (a kill left too few robots) or ok."""
     if outcome.violations:
@@ -136,20 +159,25 @@ def row_of(
     return row
 
 
-def todo(jobs: Sequence[Job], out_csv: Path) -> list[Job]:
+def todo(jobs: Sequence[K], out_csv: Path, key_fields: Sequence[str] = KEY_FIELDS) -> list[K]:
     """The jobs not yet in out_csv."""
-    done = {tuple(row.get(k, "") for k in KEY_FIELDS) for row in read_rows(out_csv)}
+    done = {tuple(row.get(k, "") for k in key_fields) for row in read_rows(out_csv)}
     return [job for job in jobs if job.key() not in done]
 
 
 def run_batch(
-    jobs: Sequence[Job],
+    jobs: Sequence[K],
     out_csv: Path,
     executor: Executor,
     on_row: Callable[[dict[str, Any]], None] = lambda row: None,
+    *,
+    run: Callable[[K], dict[str, Any]] = run_job,  # type: ignore[assignment]
+    key_fields: Sequence[str] = KEY_FIELDS,
+    row_fields: Sequence[str] = ROW_FIELDS,
 ) -> list[dict[str, Any]]:
-    """Run the jobs not yet in out_csv, appending each row as it ends; the new rows."""
+    """Run the jobs not yet in out_csv, appending each row as it ends; the new rows. `run`
+    makes a job's row (default: a bench-mode job's), keyed and laid out as the fields say."""
     out_csv.parent.mkdir(parents=True, exist_ok=True)
-    pending = todo(jobs, out_csv)
-    fields = upgrade_header(out_csv, [*KEY_FIELDS, *ROW_FIELDS])
-    return append_rows(out_csv, fields, executor.map_unordered(run_job, pending), on_row)
+    pending = todo(jobs, out_csv, key_fields)
+    fields = upgrade_header(out_csv, [*key_fields, *row_fields])
+    return append_rows(out_csv, fields, executor.map_unordered(run, pending), on_row)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import shlex
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rolecast.chaos import faults as fl
@@ -70,10 +70,16 @@ class Drawn:
     limit_s: float
 
 
-def draw(case: Case) -> Drawn:
-    """The case's scenario and faults (the faults drawn for the full team, then cut to it)."""
+def scenarios(case: Case) -> tuple[Generated, Generated]:
+    """The case's scenario as drawn (the full team), and with the case's team."""
     full = generate(case.family, case.seed("scenario"))
     gen = full if case.robots is None else generate(case.family, full.seed, case.robots)
+    return full, gen
+
+
+def draw(case: Case) -> Drawn:
+    """The case's scenario and faults (the faults drawn for the full team, then cut to it)."""
+    full, gen = scenarios(case)
     plan = fl.draw(full, case.seed("faults"), case.loss_max)
     plan = fl.for_team(fl.drop(plan, case.drop), gen.team)
     return Drawn(gen, plan, round(plan.last_fault_s() + bound_s(gen), 2))
@@ -137,17 +143,13 @@ def run_case(case: Case, *, limit_s: float | None = None, baseline: bool = True)
     return outcome
 
 
+def baseline_verdict(gen: Generated, seed: int) -> str:
+    """The scenario's fault-free bench run with this seed: "ok", "fail" (did not complete
+    within the bound) or "unsafe"."""
+    clean = Drawn(gen, fl.FaultPlan(heal_s=0.0), round(bound_s(gen), 2))
+    wr = execute(clean, seed)
+    return "unsafe" if safety(wr) else ("ok" if wr.summary["completed"] else "fail")
+
+
 def _with_baseline(outcome: Outcome) -> Outcome:
-    drawn = outcome.drawn
-    clean = Drawn(drawn.gen, fl.FaultPlan(heal_s=0.0), round(bound_s(drawn.gen), 2))
-    wr = execute(clean, outcome.case.seed("run"))
-    verdict = "unsafe" if safety(wr) else ("ok" if wr.summary["completed"] else "fail")
-    return Outcome(
-        outcome.case,
-        drawn,
-        outcome.summary,
-        outcome.violations,
-        outcome.liveness,
-        outcome.wall_s,
-        verdict,
-    )
+    return replace(outcome, baseline=baseline_verdict(outcome.drawn.gen, outcome.case.seed("run")))

@@ -28,12 +28,13 @@ from __future__ import annotations
 import math
 import re
 from collections import defaultdict
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from agent.tasks.manipulation.flows import TRANSPORT as CARRY
 from agent.tasks.manipulation.flows import WAIT
 from agent.tasks.search.flows import LEAD, TRANSPORT
-from rolecast.sim.trace import exclusive_overlaps
+from rolecast.sim.trace import Overlap, exclusive_overlaps
 from rolecast.sim.world_run import WorldRun
 from rolecast.tasks.registry import binding_for
 from rolecast.tasks.search import SearchBinding, SearchLog
@@ -63,7 +64,7 @@ class Violation:
 def safety(wr: WorldRun) -> list[Violation]:
     """Every safety violation of a finished run (empty when it was safe)."""
     binding = binding_for(wr.world.scenario)
-    pauses = _Pauses(wr)
+    pauses = Pauses.of_run(wr)
     found = exclusive(wr, binding.exclusive, pauses)
     if isinstance(binding, SearchBinding):
         found += object_leaders(binding.log_of(wr.world), pauses)
@@ -82,15 +83,21 @@ def _stamp(text: str) -> float | None:
     return float(found.group(1)) if found else None
 
 
-class _Pauses:
+class Pauses:
     """When each robot was paused, on the run's sensing ticks (a pause acts from a tick)."""
 
-    def __init__(self, wr: WorldRun) -> None:
-        sc = wr.world.scenario
-        self.tick_s = sc.dt_s * sc.sense_every_steps
+    def __init__(self, tick_s: float, windows: Iterable[tuple[int, float, float]] = ()) -> None:
+        self.tick_s = tick_s
         self.frozen: dict[int, list[Window]] = defaultdict(list)
-        for r, start_s, end_s, _ in wr.summary.get("paused", []):
+        for r, start_s, end_s in windows:
             self.frozen[int(r)].append((self._tick(start_s), self._tick(end_s)))
+
+    @classmethod
+    def of_run(cls, wr: WorldRun) -> Pauses:
+        """The pauses of a bench run (its summary's ``paused``)."""
+        sc = wr.world.scenario
+        windows = [(int(r), s, e) for r, s, e, _ in wr.summary.get("paused", [])]
+        return cls(sc.dt_s * sc.sense_every_steps, windows)
 
     def _tick(self, t_s: float) -> float:
         return math.ceil(t_s / self.tick_s - 1e-6) * self.tick_s
@@ -113,24 +120,34 @@ def _uncovered_s(span: Window, windows: list[Window]) -> float:
     return max(0.0, end_s - start_s - covered)
 
 
-def exclusive(wr: WorldRun, modes: tuple[str, ...], pauses: _Pauses) -> list[Violation]:
+def exclusive(wr: WorldRun, modes: tuple[str, ...], pauses: Pauses) -> list[Violation]:
     """Two robots in one exclusive mode: cut at deaths, told apart by whether both ran."""
     trace = wr.bench.trace
     dead = {int(r): float(t) for r, t in wr.summary.get("killed", [])}
+    overlaps = exclusive_overlaps(trace.initial, trace.transitions, modes, wr.world.t_s)
+    return overlap_violations(overlaps, dead, pauses)
+
+
+def overlap_violations(
+    overlaps: Iterable[Overlap], dead: Mapping[int, float], pauses: Pauses
+) -> list[Violation]:
+    """The ``two_leaders`` (or ``_paused``) violation of each overlap, each cut at the death
+    of a robot in it (`dead`: robot -> sim time of its death)."""
     found = []
-    for o in exclusive_overlaps(trace.initial, trace.transitions, modes, wr.world.t_s):
+    for o in overlaps:
         end_s = min([o.end_s, *(dead[r] for r in o.robots if r in dead)])
         if end_s - o.start_s < pauses.tick_s / 2:
             continue  # a dead robot's last mode, not a role it holds
         a, b = o.robots
         text = f"{o.mode}: robots {a} and {b} over [{o.start_s:.2f}, {end_s:.2f}) s"
-        found.append(_violation("two_leaders", text, (o.start_s, end_s), o.robots, pauses))
+        found.append(classify("two_leaders", text, (o.start_s, end_s), o.robots, pauses))
     return found
 
 
-def _violation(
-    kind: str, text: str, span: Window, robots: tuple[int, ...], pauses: _Pauses
+def classify(
+    kind: str, text: str, span: Window, robots: tuple[int, ...], pauses: Pauses
 ) -> Violation:
+    """The violation `kind`, or `kind`_paused when one of the robots was paused throughout."""
     if pauses.both_ran(span, robots):
         return Violation(kind, text, span[0])
     return Violation(f"{kind}_paused", f"{text} (one paused)", span[0])
@@ -150,7 +167,7 @@ def _lead_spans(log: SearchLog) -> list[tuple[int, float, float, int]]:
     return sorted(s for s in spans if s[2] > s[1])
 
 
-def object_leaders(log: SearchLog, pauses: _Pauses) -> list[Violation]:
+def object_leaders(log: SearchLog, pauses: Pauses) -> list[Violation]:
     """Search: every pair of robots that led one object at the same time."""
     spans = _lead_spans(log)
     found = []
@@ -163,7 +180,7 @@ def object_leaders(log: SearchLog, pauses: _Pauses) -> list[Violation]:
             span = (o_start, min(end_s, o_end))
             when = f"[{span[0]:.2f}, {span[1]:.2f}) s"
             text = f"object {obj}: robots {robot} and {other} lead it over {when}"
-            found.append(_violation("object_two_leaders", text, span, (robot, other), pauses))
+            found.append(classify("object_two_leaders", text, span, (robot, other), pauses))
     return found
 
 

@@ -6,6 +6,13 @@ invariants and liveness (`rolecast.chaos`), shrinks each failure, writes one CSV
 (resumable) and prints the figures, every failure with the command that reproduces it (and
 its shrunk version), and the speed in runs per minute. Exit 1 if any run was unsafe (or, with
 ``--strict``, failed liveness), 2 on bad arguments.
+
+``--team`` runs the manipulation and patrol families as real process teams instead
+(`rolecast.chaos.team`: a world and a process per robot over Zenoh on 127.0.0.1, at ``--rtf``),
+one team at a time, with a robot paused (SIGSTOP/SIGCONT), a robot killed (SIGKILL) and a link
+cut between two robots, drawn from the root seed; a rich table and a CSV (``team-runs.csv``,
+resumable), every failure with its replay (``rolecast chaos --team --replay S:I``), each run's
+log under ``team-logs/``. Not shrunk; exit 1 also if a team could not run or end (``error``).
 """
 
 from __future__ import annotations
@@ -39,7 +46,9 @@ def chaos(
     seed: int = typer.Option(1, help="Root seed: run i's scenario and faults derive from it."),
     jobs: int = typer.Option(0, help="Worker processes (0: one per core)."),
     family: str = typer.Option("all", help="manipulation | search | patrol | all (in turn)."),
-    out: Path = typer.Option(Path("out/chaos"), help="Directory of the CSV (runs.csv)."),
+    out: Path = typer.Option(
+        Path("out/chaos"), help="Directory of the CSV (runs.csv; --team: team-runs.csv, logs)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     strict: bool = typer.Option(False, help="Exit 1 on liveness failures too."),
     loss_max: float = typer.Option(0.3, help="Cap of each message kind's long-run loss."),
@@ -50,8 +59,18 @@ def chaos(
     replay: str | None = typer.Option(None, metavar="SEED:INDEX", help="Run one case again."),
     drop: str = typer.Option("", help="Replay: faults to leave out (a,b,...; 'all')."),
     robots: int | None = typer.Option(None, help="Replay: the team size."),
+    team: bool = typer.Option(
+        False, "--team", help="Real process teams (manipulation, patrol); default 10 runs."
+    ),
+    rtf: float | None = typer.Option(None, help="--team: the world's real-time factor (6)."),
 ) -> None:
     """Fault-injection batches: safety under chaos, liveness once the faults heal."""
+    if team:
+        _team_only_checks(minutes, jobs, floor, bool(shrink), loss_max)
+        _team(runs, seed, family, out, as_json, strict, replay, drop, robots, rtf)
+        return
+    if rtf is not None:
+        fail("--rtf goes with --team", EXIT_BAD_INPUT)
     names = _common_checks(family, loss_max, drop)
     if replay is not None:
         _replay(replay, family, names, robots, loss_max, bool(shrink), as_json, strict)
@@ -214,4 +233,155 @@ def _replay(
     row = row_of(outcome, verdict, shrunk, 0.0)
     (render.print_case_json if as_json else render.print_case)(outcome, row)
     if verdict == "unsafe" or (strict and verdict == "liveness"):
+        raise typer.Exit(EXIT_FAILED)
+
+
+# -- team mode ----------------------------------------------------------------------------------
+
+
+def _team_only_checks(
+    minutes: float | None, jobs: int, floor: bool, shrink: bool, loss_max: float
+) -> None:
+    """Exit 2 on bench-mode options given with --team."""
+    given = [
+        name
+        for name, on in (
+            ("--minutes", minutes is not None),
+            ("--jobs", jobs != 0),
+            ("--floor", floor),
+            ("--shrink", shrink),
+            ("--loss-max", loss_max != 0.3),
+        )
+        if on
+    ]
+    if given:
+        fail(f"{', '.join(given)}: bench mode only, not with --team", EXIT_BAD_INPUT)
+
+
+def _team(
+    runs: int | None,
+    seed: int,
+    family: str,
+    out: Path,
+    as_json: bool,
+    strict: bool,
+    replay: str | None,
+    drop: str,
+    robots: int | None,
+    rtf: float | None,
+) -> None:
+    """`rolecast chaos --team`: a batch of real teams, or one case again."""
+    from rolecast.chaos import team_faults
+    from rolecast.chaos.team import FAMILIES, RTF
+
+    if family not in (*FAMILIES, "all"):
+        fail(f"--family: --team runs {', '.join(FAMILIES)} or all, not {family!r}", EXIT_BAD_INPUT)
+    if rtf is not None and not 0.0 < rtf <= 50.0:
+        fail(f"--rtf: must be in (0, 50], not {rtf:g}", EXIT_BAD_INPUT)
+    names = tuple(d.strip() for d in drop.split(",") if d.strip())
+    try:
+        team_faults.check_atoms(list(names))
+    except ValueError as exc:
+        fail(str(exc), EXIT_BAD_INPUT)
+    if replay is None and (names or robots is not None):
+        fail("--drop and --robots go with --replay", EXIT_BAD_INPUT)
+    if runs is not None and runs < 1:
+        fail("--runs must be >= 1", EXIT_BAD_INPUT)
+    if replay is not None:
+        _team_replay(replay, family, names, robots, rtf or RTF, out, as_json, strict)
+    else:
+        _team_batch(seed, family, runs or 10, rtf or RTF, out, as_json, strict)
+
+
+def _team_batch(
+    seed: int, family: str, runs: int, rtf: float, out: Path, as_json: bool, strict: bool
+) -> None:
+    """Run the team batch (resuming out/team-runs.csv), print it; exit 1 on a failure."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    from rolecast.chaos import render
+    from rolecast.chaos.batch import todo
+    from rolecast.chaos.team_batch import KEY_FIELDS, TeamJob, jobs_for, run_team_batch
+    from rolecast.experiments.sweep import read_rows
+    from rolecast.team.launcher import signals_end_the_run
+
+    csv_path, logs = out / "team-runs.csv", out / "team-logs"
+    jobs = jobs_for(seed, family, range(runs), rtf)
+    started = time.perf_counter()
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    with signals_end_the_run(), Progress(*columns, console=Console(stderr=True)) as bar:
+        task = bar.add_task("team chaos", total=runs)
+        bar.advance(task, runs - len(todo(jobs, csv_path, KEY_FIELDS)))
+
+        def progress(job: TeamJob, text: str) -> None:
+            c = job.case
+            bar.update(task, description=f"{c.family} #{c.index}: {text}")
+
+        def on_row(row: dict[str, Any]) -> None:
+            bar.advance(task)
+            what = row["safety"] or row["error"] or row["end_reason"]
+            line = f"#{row['index']} {row['family']}: {row['status']} ({what}), "
+            bar.console.print(line + f"{row['wall_s']:.0f} s", highlight=False)
+
+        rows_new = run_team_batch(jobs, csv_path, on_row, logs=logs, progress=progress)
+    asked = {job.key() for job in jobs}
+    rows = [r for r in read_rows(csv_path) if tuple(r.get(k, "") for k in KEY_FIELDS) in asked]
+    rows.sort(key=lambda r: int(r["index"]))
+    stats = {
+        "mode": "team",
+        "rtf": rtf,
+        "seed": seed,
+        "family": family,
+        "csv": str(csv_path),
+        "logs": str(logs),
+        "new_runs": len(rows_new),
+        "wall_s": round(time.perf_counter() - started, 2),
+        "jobs": 1,
+    }
+    (render.print_json if as_json else render.print_report)(rows, stats)
+    bad = {"unsafe", "error", *(("liveness",) if strict else ())}
+    if any(r["status"] in bad for r in rows):
+        raise typer.Exit(EXIT_FAILED)
+
+
+def _team_replay(
+    text: str,
+    family: str,
+    drop: tuple[str, ...],
+    robots: int | None,
+    rtf: float,
+    out: Path,
+    as_json: bool,
+    strict: bool,
+) -> None:
+    """Run one team case again; exit 1 if it is unsafe or could not run."""
+    from rolecast.chaos import render
+    from rolecast.chaos.team import TeamCase, draw, family_of, run_case
+    from rolecast.chaos.team_batch import row_of, verdict
+    from rolecast.team.launcher import signals_end_the_run
+
+    root, index = _parse_case(text)
+    case = TeamCase(root, index, family_of(family, index), drop, robots, rtf)
+    try:
+        draw(case)  # a team size the family does not have, say
+    except ValueError as exc:
+        fail(str(exc), EXIT_BAD_INPUT)
+    with signals_end_the_run():
+        outcome = run_case(case, logs=out / "team-logs")
+    row = row_of(outcome)
+    (render.print_team_case_json if as_json else render.print_team_case)(outcome, row)
+    status = verdict(outcome)
+    if status in ("unsafe", "error") or (strict and status == "liveness"):
         raise typer.Exit(EXIT_FAILED)

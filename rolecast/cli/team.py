@@ -12,11 +12,14 @@ import json
 import logging
 import shlex
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, Comm, fail, guard, print_trace
+
+if TYPE_CHECKING:
+    from rolecast.team.compose import Cut
 
 app = typer.Typer(help="Run a team as separate processes.", no_args_is_help=True)
 
@@ -27,6 +30,10 @@ CONNECT_HELP = "Endpoint to connect to (repeatable), e.g. tcp/HOST:7447."
 MODE_HELP = "Zenoh mode: peer (default) or client (of a router)."
 RECORD_HELP = "Write this process's part of the run's rerun recording (.rrd) here."
 RECORDING_ID_HELP = "The run's recording id, the same in every process (default: from team, seed)."
+CUT_HELP = (
+    "Cut the link between robots A and B, both ways, over sim seconds [T0, T1): A-B@T0:T1 "
+    "(repeatable; T1 may be inf)."
+)
 
 
 def register(root: typer.Typer) -> None:
@@ -45,6 +52,16 @@ def _ids(text: str | None, option: str) -> tuple[int, ...] | None:
     except ValueError:
         fail(f"{option}: expected robot ids like 1,2,3, got {text!r}", EXIT_BAD_INPUT)
     return None
+
+
+def _cuts(texts: list[str]) -> tuple[Cut, ...]:
+    """The --cut options as cuts (exit 2, one line, on a malformed one)."""
+    from rolecast.team.compose import parse_cut
+
+    try:
+        return tuple(parse_cut(text) for text in texts)
+    except ValueError as exc:
+        fail(str(exc), EXIT_BAD_INPUT)
 
 
 def _settings(mode: str, listen: list[str], connect: list[str]) -> Any:
@@ -75,6 +92,7 @@ def robot(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress, not only faults."),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
+    cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
 ) -> None:
     """Run one robot: its role engine, stepped on the world's observations, over Zenoh."""
     from agent.main import configure_logging
@@ -84,13 +102,14 @@ def robot(
 
     die_with_parent()
     configure_logging(logging.INFO if verbose else logging.WARNING)
+    cuts = _cuts(cut)
     settings = _settings(mode, [] if mode == "client" else listen, connect)
     opts = RunOptions(seed=seed, loss_p=loss, comm=comm.value if comm else None)
     code = guard(
         lambda: team_compose.robot(
             scenario, robot_id, opts, settings, expect=_ids(expect, "--expect"),
             deadline_s=heartbeat_deadline, probe=probe, start_timeout_s=start_timeout,
-            record=record, recording_id=recording_id,
+            record=record, recording_id=recording_id, cuts=cuts,
         )
     )  # fmt: skip
     raise typer.Exit(code)
@@ -171,17 +190,20 @@ def team_up(
     robot_nice: int = typer.Option(
         10, min=0, max=19, help="Run robots this much below the world's CPU priority."
     ),
+    cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
 ) -> None:
     """Start world and robots as separate processes, print the summary, tear them down."""
-    from rolecast.team.compose import resolved
+    from rolecast.team.compose import check_cuts, resolved
     from rolecast.team.launcher import TeamFailure, TeamOptions, run_team
 
+    cuts = _cuts(cut)
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
-        duration, timeout, record=record, robot_nice=robot_nice,
+        duration, timeout, record=record, robot_nice=robot_nice, cuts=cuts,
     )  # fmt: skip
     sc = guard(lambda: resolved(scenario, seed))
     ids = sorted(r.id for r in sc.robots)
+    guard(lambda: check_cuts(cuts, ids[:robots] if robots else ids, scenario))
 
     def say(line: str) -> None:
         typer.echo(f"team: {line}", err=True)
@@ -194,6 +216,7 @@ def team_up(
     if _failed(summary):
         argv = ["rolecast", "team", "up", str(scenario), "--seed", str(seed), "--loss", str(loss)]
         argv += ["--rtf", str(rtf)] + (["--robots", str(robots)] if robots else [])
+        argv += [arg for c in cuts for arg in ("--cut", c.arg())]
         typer.echo(f"run failed; reproduce with: {shlex.join(argv)}", err=True)
         raise typer.Exit(EXIT_FAILED)
 

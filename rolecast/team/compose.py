@@ -7,6 +7,16 @@ bench mode's run on a real network.
 
 With ``record`` a process also writes its part of the run's recording through the shell's
 hook (``rolecast.recording.team``); without it nothing of rerun is imported.
+
+*Link cuts* (``rolecast robot --cut A-B@T0:T1``, repeatable; ``rolecast team up`` gives each
+robot the same): every message between robots A and B, both ways and of every kind, is dropped
+when it reaches the receiver in the sim-time window [T0, T1), and delivered again from T1 on.
+It is bench mode's partition (``netem.faults.LinkFaults.partitions`` on the links (A, B) and
+(B, A), the rest of their faults those of every other link), applied by each receiver's own
+lossy layer at its own sim time: the time of the receiver's latest step, as in bench mode. In
+team mode a message sent on tick k can reach a receiver that has not stepped tick k yet, so at
+the window's edges the message of one tick may fall on the other side. Every link keeps its
+seeded stream: outside the window a cut link drops exactly what it drops without the cut.
 """
 
 from __future__ import annotations
@@ -14,8 +24,10 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-from collections.abc import Mapping
-from dataclasses import dataclass
+import math
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -57,6 +69,66 @@ class WorldRunOptions:
     recording_id: str | None = None  # default: the same for one team and seed everywhere
 
 
+@dataclass(frozen=True)
+class Cut:
+    """The link between robots `a` and `b` cut both ways over [start_s, end_s) of sim time."""
+
+    a: int
+    b: int
+    start_s: float
+    end_s: float
+
+    def arg(self) -> str:
+        """The command-line form, ``A-B@T0:T1``."""
+        return f"{self.a}-{self.b}@{_number(self.start_s)}:{_number(self.end_s)}"
+
+
+CUT_FORM = re.compile(r"^(\d+)-(\d+)@([^:]+):([^:]+)$")
+
+
+def _number(x: float) -> str:
+    short = f"{x:g}"
+    return short if float(short) == x else repr(x)
+
+
+def parse_cut(text: str) -> Cut:
+    """``A-B@T0:T1`` as a Cut (ValueError, one line naming the option, on anything else):
+    two different robot ids and sim seconds 0 <= T0 < T1 (T1 may be ``inf``)."""
+    form = CUT_FORM.match(text.strip())
+    problem = f"--cut: expected A-B@T0:T1 (robot ids, sim seconds T0 < T1), not {text!r}"
+    if form is None:
+        raise ValueError(problem)
+    a, b = int(form.group(1)), int(form.group(2))
+    try:
+        start_s, end_s = float(form.group(3)), float(form.group(4))
+    except ValueError:
+        raise ValueError(problem) from None
+    if a == b:
+        raise ValueError(f"--cut: {text!r} cuts robot {a} from itself; name two robots")
+    if not (math.isfinite(start_s) and 0.0 <= start_s < end_s):
+        raise ValueError(f"--cut: {text!r} needs 0 <= T0 < T1 (sim seconds)")
+    return Cut(a, b, start_s, end_s)
+
+
+def check_cuts(cuts: Iterable[Cut], team: Iterable[int], source: object) -> None:
+    """TeamError naming a cut whose robots are not in the team."""
+    ids = sorted(team)
+    for cut in cuts:
+        if cut.a not in ids or cut.b not in ids:
+            raise TeamError(f"--cut: {cut.arg()}: robots must be in {source} (robots: {ids})")
+
+
+def robot_netem(loss_p: float, cuts: Iterable[Cut] = ()) -> NetemConfig:
+    """A robot's lossy layer: independent loss on every link, and the cut links' windows."""
+    base = LinkFaults(loss_p=loss_p)
+    windows: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for cut in cuts:
+        for link in ((cut.a, cut.b), (cut.b, cut.a)):
+            windows.setdefault(link, []).append((cut.start_s, cut.end_s))
+    per_link = {link: replace(base, partitions=tuple(w)) for link, w in windows.items()}
+    return NetemConfig(base, per_link=per_link)
+
+
 def resolved(path: Path, seed: int) -> Scenario:
     """The scenario as every process of a run with this seed builds it."""
     return resolve_scenario(load_scenario(path), child_seed(seed, "world"), str(path))
@@ -79,6 +151,7 @@ def robot(
     start_timeout_s: float = 60.0,
     record: Path | None = None,
     recording_id: str | None = None,
+    cuts: tuple[Cut, ...] = (),
 ) -> int:
     """Run one robot process to the end (recording its part in `record`); its exit code.
 
@@ -90,6 +163,7 @@ def robot(
     specs = binding.specs(sc, opts)
     if robot_id not in specs:
         raise TeamError(f"--id: robot {robot_id} is not in {path} (robots: {sorted(specs)})")
+    check_cuts(cuts, specs, path)
     spec = specs[robot_id]
     period_s = spec.state_period_s or HEARTBEAT_PERIOD_S
     cfg = RobotConfig(
@@ -101,7 +175,7 @@ def robot(
         probe=probe,
         mirror=binding.mirrored,  # what the world's replica of this engine must see
     )
-    net = NetemConfig(LinkFaults(loss_p=opts.loss_p))
+    net = robot_netem(opts.loss_p, cuts)
     launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())
     if record is None:
         exec_robot(launch)  # does not return

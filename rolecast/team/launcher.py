@@ -27,6 +27,11 @@ or router that dies ends the run.
 *Recording* (``record``): the launcher chooses one recording id and gives every child its part
 (``rolecast.recording.team``); after the teardown, when every child has flushed its part and
 ended, it merges the parts into the one file asked for.
+
+*Link cuts* (``cuts``): every robot is given each cut (``--cut A-B@T0:T1``) and drops, on
+receive, what the robot at the other end of a cut link sends it in the window
+(`rolecast.team.compose`). *Logs* (``log``): the children's output goes to that file (appended)
+instead of the launcher's stderr.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ from wire.zenoh_bus import free_port
 
 if TYPE_CHECKING:
     from rolecast.recording.team import TeamRecording
+    from rolecast.team.compose import Cut
 
 PARENT_ENV = "ROLECAST_PARENT_PID"
 STOP_TIMEOUT_S = 3.0
@@ -124,19 +130,26 @@ class Supervisor:
     say: Say
     stop_timeout_s: float = STOP_TIMEOUT_S
     children: list[Child] = field(default_factory=list)
+    log: Path | None = None  # the children's stdout and stderr, appended (default: our stderr)
 
     def spawn(self, name: str, argv: list[str], nice: int = 0) -> Child:
         """Start a child in a new session (`nice` steps below our CPU priority); its stdout
-        goes to our stderr (fd 2)."""
+        goes to our stderr (fd 2), or both its stdout and stderr to `log`."""
         env = {**os.environ, PARENT_ENV: str(os.getpid())}
-        proc = subprocess.Popen(
-            argv,
-            stdin=subprocess.DEVNULL,
-            stdout=2,
-            env=env,
-            start_new_session=True,
-            preexec_fn=(lambda: _lower_priority(nice)) if nice > 0 else None,
-        )
+        log = self.log.open("ab") if self.log is not None else None
+        try:
+            proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=2 if log is None else log,
+                stderr=log,
+                env=env,
+                start_new_session=True,
+                preexec_fn=(lambda: _lower_priority(nice)) if nice > 0 else None,
+            )
+        finally:
+            if log is not None:
+                log.close()  # the child has its own copy
         child = Child(name, argv, proc)
         self.children.append(child)
         self.say(f"started {name} (pid {proc.pid})")
@@ -210,6 +223,8 @@ class TeamOptions:
     probe: bool = False
     record: Path | None = None  # one rerun recording of the whole run (.rrd)
     robot_nice: int = ROBOT_NICE  # robots run this much below the world's CPU priority
+    cuts: tuple[Cut, ...] = ()  # links cut between two robots over a sim-time window
+    log: Path | None = None  # the children's output (default: the launcher's stderr)
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -224,7 +239,7 @@ class Team:
         self.opts, self.say = opts, say
         self.ids = ids[: opts.robots] if opts.robots else ids
         self.sim_s = sim_s
-        self.supervisor = Supervisor(say)
+        self.supervisor = Supervisor(say, log=opts.log)
         self._dir = tempfile.TemporaryDirectory(prefix="rolecast-team-")
         self.summary_path = Path(self._dir.name) / "summary.json"
         self.world: Child | None = None
@@ -264,6 +279,7 @@ class Team:
             world += _record_args(rec, rec.world_part())
         self.world = self.supervisor.spawn("world", rolecast_argv(*world, "--quiet"))
         expect = ["--expect", ",".join(map(str, self.ids))]
+        expect += [arg for cut in o.cuts for arg in ("--cut", cut.arg())]
         for robot in self.ids:
             argv = ["robot", "--id", str(robot), str(o.scenario), *common, *expect]
             argv += [*robot_net(), "--probe"] if o.probe else robot_net()
