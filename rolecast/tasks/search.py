@@ -14,11 +14,15 @@ line overriding the scenario's) and acts as the experiment's "loop functions":
   which is how the paper detects deadlocks;
 * *the task trace* (`SearchLog`): every change of a robot's (role, object, leader), every
   change of a leader's books (the robots it counts as committed) and every delivery, with
-  sim times. `check_safety` checks the task's safety properties on it.
+  sim times. A robot that was not stepped for longer than its lease gives up all it held on
+  its first step since (`agent.tasks.search.lease`): that change is dated when its lease
+  ended (``lapse_t``), since it did nothing in between and no peer could take over before.
+  `check_safety` checks the task's safety properties on it.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import weakref
 from collections.abc import Mapping
@@ -26,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agent.engine import RoleEngine
+from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.spec import EngineSpec
 from agent.tasks import search
 from agent.tasks.search.flows import (
@@ -48,6 +53,7 @@ SAMPLE_S = 1.0
 DEADLOCK_MOVE_M = 0.05
 DEADLOCK_S = 30.0
 RELEASE_GRACE_S = 20.0  # a message survives loss by retransmission; allow it this long
+HEARTBEAT_PERIOD_S = 0.25  # agent.process.HEARTBEAT_PERIOD_S: the shell's, the task has no States
 DEADLOCKED = "deadlocked"
 COMPLETED = "completed"
 
@@ -82,6 +88,8 @@ class _Run:
     next_sample_s: float = 0.0
     delivered: set[int] = field(default_factory=set)
     waiting: dict[str, Any] = field(default_factory=dict)
+    logged_s: dict[int, float] = field(default_factory=dict)  # each robot's latest change
+    lapses: dict[int, float] = field(default_factory=dict)  # each robot's latest lapse dated
 
 
 def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
@@ -109,16 +117,23 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
         "robot_radius_m": rtype.diameter_m / 2,
         "reach_m": sc.arm_of(robot).rest_length_m,
         "sensing_m": rtype.sensing_radius_m,
+        "lease_s": _lease_s(opts.loss_p),
     }
     config = make_config({"v_max": max([o.v for o in sc.objects], default=1.0), **given, **facts})
     return {"cfg": config, "deadlock_s": deadlock_s}
+
+
+def _lease_s(loss_p: float) -> float:
+    """The lease on a robot's claims (`agent.tasks.search.lease`) for the heartbeat deadline
+    team mode's failure detector (and bench runs with pauses) use at this loss rate."""
+    return lease_s(heartbeat_deadline_s(HEARTBEAT_PERIOD_S, loss_p), HEARTBEAT_PERIOD_S)
 
 
 class SearchBinding(Binding):
     """Paper §6: a team finds objects and carries each, k robots at a time, to the goal."""
 
     automaton = search
-    mirrored = ("obj", "leader", "committed")  # what the hooks below read
+    mirrored = ("obj", "leader", "committed", "lapse_t")  # what the hooks below read
 
     def __init__(self) -> None:
         self._runs: weakref.WeakKeyDictionary[WorldSim, _Run] = weakref.WeakKeyDictionary()
@@ -202,17 +217,36 @@ def _log_changes(run: _Run, engines: Mapping[int, RoleEngine], t_s: float) -> No
         v = engine.vars
         obj, leader = v["obj"], v["leader"]
         assert isinstance(obj, int) and isinstance(leader, int)
+        at_s = _change_time(run, r, v.get("lapse_t"), t_s)
         role = (engine.mode, obj, leader)
         if run.role.get(r) != role:
             run.role[r] = role
-            log.roles.append((t_s, r, role))
+            run.logged_s[r] = at_s
+            bisect.insort(log.roles, (at_s, r, role), key=_time)
         committed = v["committed"]
         assert isinstance(committed, tuple)
         if committed or r in run.books:
             books = (obj, tuple(int(x) for x in committed))
             if run.books.get(r) != books:
                 run.books[r] = books
-                log.books.append((t_s, r, books))
+                run.logged_s[r] = at_s
+                bisect.insort(log.books, (at_s, r, books), key=_time)
+
+
+def _change_time(run: _Run, robot: int, lapse_t: object, t_s: float) -> float:
+    """When this tick's changes of a robot took effect: now, or, if the robot's claims lapsed
+    since the last tick (`agent.tasks.search.lease`: it was not stepped for longer than its
+    lease, and gave up all it held on its first step since), when its lease ended. It did
+    nothing in between, and no peer could take over what it held before then."""
+    if not isinstance(lapse_t, float) or lapse_t <= run.lapses.get(robot, 0.0):
+        return t_s  # no lapse (the variable starts negative), or one dated already
+    run.lapses[robot] = lapse_t
+    return min(t_s, max(lapse_t, run.logged_s.get(robot, -math.inf)))
+
+
+def _time(entry: tuple[float, int, Any]) -> float:
+    """A task-trace entry's sim time (the log is kept in time order)."""
+    return entry[0]
 
 
 def _supervise(
@@ -249,8 +283,9 @@ def _waits(engines: Mapping[int, RoleEngine], need: Mapping[int, int]) -> dict[s
 def check_safety(log: SearchLog) -> list[str]:
     """Every violation of the task's safety properties (empty when the run was safe).
 
-    * never more robots on an object (AttachLead, Approach, Attach, Transport) than it needs,
-      and never more slots filled in its leader's books;
+    * never more robots on an object (AttachLead, Approach, Attach, Transport) than it needs
+      once the changes of each sim time are in, and never more slots filled in its leader's
+      books;
     * every commitment released when its holder leaves: a robot a leader counts is committed
       to that leader (Approach or Attach with it, or carrying with it), and a robot committed
       to a leader is counted by it, each mismatch lasting at most RELEASE_GRACE_S (messages
@@ -261,18 +296,28 @@ def check_safety(log: SearchLog) -> list[str]:
 
 
 def _overcommit(log: SearchLog) -> list[str]:
+    """Robots on each object once each sim time's changes are in (the changes logged at one
+    time are simultaneous: a robot that died or let go of an object at the tick another took
+    it up was not on it with the other), and the slots in each leader's books."""
     problems: list[str] = []
     on: dict[int, int] = {}  # robot -> object it holds
     count: dict[int, int] = {}
-    for t_s, r, (mode, obj, _) in log.roles:
+    touched: set[int] = set()
+    roles = log.roles
+    for i, (t_s, r, (mode, obj, _)) in enumerate(roles):
         old = on.pop(r, NO_OBJECT)
         if old != NO_OBJECT:
             count[old] -= 1
         if mode in OBJECT_ROLES and obj != NO_OBJECT:
             on[r] = obj
             count[obj] = count.get(obj, 0) + 1
-            if count[obj] > log.need.get(obj, 0):
-                problems.append(f"t={t_s:.1f} s: {count[obj]} robots on object {obj}")
+            touched.add(obj)
+        if i + 1 < len(roles) and roles[i + 1][0] == t_s:
+            continue  # more changes at this time
+        for j in sorted(touched):
+            if count[j] > log.need.get(j, 0):
+                problems.append(f"t={t_s:.1f} s: {count[j]} robots on object {j}")
+        touched.clear()
     for t_s, leader, (obj, team) in log.books:
         if team and len(team) + 1 > log.need.get(obj, 0):
             problems.append(f"t={t_s:.1f} s: leader {leader} counts {len(team)} on object {obj}")

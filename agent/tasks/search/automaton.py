@@ -32,7 +32,8 @@ leader. A committed robot that reallocates (to another object's Approach, or to 
 it found) sends ``resign`` (reliable). A robot in Attach waits at a free place on the rim and
 reports ``attached``; with k − 1 reports and its own place, the leader sends ``go`` (reliable,
 with a term) and all switch to Transport, latch their arms and pull. A resignation that crosses
-a ``go`` makes the leader call ``hold`` (the next term): the others go back to Attach.
+a ``go`` makes the leader call ``hold`` (the next term): the others go back to Attach. The
+newest term wins: a ``go`` or ``hold`` that overtook an older one makes that one stale.
 
 Two additions to the paper's mechanism: a role once taken is kept for ``settle_s`` before new
 roles are weighed (at τ = 0 two robots each one short of a team would otherwise swap teams for
@@ -42,15 +43,20 @@ within ``place_timeout_s`` resigns and leaves that object be for ``ignore_s``.
 *Delivery.* Once the object's centre is in the goal the world retires it (the binding does),
 the grasps are released, the object vanishes from sight and the carriers go back to Explore.
 
-*Lost peers* (team mode, and bench runs that kill robots, ``rolecast.sim.world_run``; a plain
-bench run never loses one, and none of what follows changes it). Team mode's failure detector
-(`agent.process`) tells a robot that a peer died or hung with an injected ``peer_lost`` event
-whose sender is that peer; every survivor is told within a bounded time. A lost peer stays
-lost for the run (crash-stop: a process that comes back is not readmitted) and is never
-recruited or counted again: everything it sent that is still unread is dropped unread (the
-``from_lost`` self-transitions, tried before any other), and ``note_lost`` takes it out of
-the books every role keeps (its bids; its claims in this robot's arbiter table, which frees
-its objects for new claims at once; its deferred claims). Then the roles react:
+*Lost peers* (team mode, and bench runs that kill or pause robots, ``rolecast.sim.world_run``;
+a plain bench run never loses one, and none of what follows changes it). Team mode's failure
+detector (`agent.process`) tells a robot that a peer died or hung with an injected
+``peer_lost`` event whose sender is that peer; every survivor is told within a bounded time.
+A lost peer is never recruited or counted again unless it is taken back, and never
+arbitrates again: everything it sent that is still unread is dropped unread (the
+``from_lost`` self-transitions, tried before any other), and ``note_lost`` takes it out of the
+books every role keeps (its bids; its claims in this robot's arbiter table, which frees its
+objects for new claims at once; its deferred claims). A robot that was only stopped held its
+claims on a lease that ended before its peers could lose it: when it runs again it gives up
+all it held (``lapsed``, dated when its lease ended), tells its peers it is ``back``, and
+takes part again only once each peer has lost it (if it had not already) and sent it a
+``welcome`` (``hear_back``, ``take_back``, ``welcomed``; `agent.tasks.search.lease`). Then the
+roles react:
 
 * a robot committed (Approach, Attach) to a lost leader, or carrying with one, is released
   to Explore (``leader_lost``, ``leader_lost_carry``; its arm lets go) remembering the object,
@@ -59,7 +65,9 @@ its objects for new claims at once; its deferred claims). Then the roles react:
   that were on the object, being there) and the others join it: the lead passes through the
   arbiter, never by a side agreement, so there is still one leader per object, and the new
   leader offers the object as any leader does. A robot in Claim that was joining the lost
-  leader claims the object instead;
+  leader claims the object instead. An arbiter that knows of a loss grants an object only to
+  a claimer that sees it (``s`` in the grant): the lost leader may have delivered it just
+  before, and its claim, the table's only record of that, is gone;
 * a leader that counts a lost robot frees its slot and offers it again at once
   (``member_lost``); a carrying leader that loses a carrier goes back to AttachLead with the
   next go/hold term and tells the others ``hold`` (``carrier_lost``: the object cannot move
@@ -88,8 +96,8 @@ AttachLead→Approach (only with nobody committed; it remembers its object), App
 and Approach(j1)→Approach(j2): ``approach_other``, an edge from Approach to its parent
 ``Committed``, which re-enters Approach with the new object. Utility, f(d) and α:
 `agent.tasks.search.flows`. Guards and actions: `agent.tasks.search.claims` (finding and
-claiming objects, arbitration, what every role answers) and `agent.tasks.search.teamwork`
-(recruiting, commitments, carrying).
+claiming objects, arbitration, what every role answers), `agent.tasks.search.teamwork`
+(recruiting, commitments, carrying) and `agent.tasks.search.lease` (lapsed claims, rejoining).
 """
 
 from __future__ import annotations
@@ -123,6 +131,7 @@ from agent.tasks.search.claims import (
     decline_ok,
     defer_claim,
     deferred_due,
+    drop_granted,
     forget,
     forget_due,
     found_free,
@@ -136,6 +145,7 @@ from agent.tasks.search.claims import (
     register,
     release,
     resign_stale,
+    resuming,
     send_claim,
     send_claim_msg,
     send_deferred,
@@ -161,6 +171,15 @@ from agent.tasks.search.flows import (
     claim_flow,
     explore_flow,
     transport_flow,
+)
+from agent.tasks.search.lease import (
+    admit,
+    admit_due,
+    hear_back,
+    lapse,
+    send_back,
+    send_welcome,
+    welcomed,
 )
 from agent.tasks.search.teamwork import (
     abort,
@@ -193,6 +212,7 @@ from agent.tasks.search.teamwork import (
     leader_lost,
     leave_lead,
     member_lost,
+    newer_term,
     no_room,
     offer,
     offer_due,
@@ -275,6 +295,8 @@ EMITS: Mapping[Send, tuple[str, ...]] = {
     send_claim_msg: ("claim",),
     report: ("attached",),
     SEND_HOLD: ("hold",),
+    send_back: ("back",),
+    send_welcome: ("welcome",),
 }
 
 # Every message the task receives: one from a lost peer is dropped unread.
@@ -290,12 +312,12 @@ EVERY_ROLE: tuple[Loop, ...] = (
     (23, None,               "taken",     taken,      send_taken,     "claim_taken"),
     (24, _not(volunteer_ok), "volunteer", None,       decline,        "stale_volunteer"),
     (25, _not(recruit_ok),   "recruit",   None,       resign_stale,   "stale_recruit"),
-    (26, _not(granted_ok),   "granted",   None,       unclaim_stale,  "stale_granted"),
+    (26, _not(granted_ok),   "granted",   drop_granted, unclaim_stale, "stale_granted"),
     (27, _not(decline_ok),   "decline",   clear_vol,  None,           "stale_decline"),
     (28, _not(resign_ok),    "resign",    None,       None,           "stale_resign"),
     (29, _not(attached_ok),  "attached",  None,       None,           "stale_attached"),
-    (30, _not(go_ok),        "go",        None,       None,           "stale_go"),
-    (31, _not(hold_ok),      "hold",      None,       None,           "stale_hold"),
+    (30, _not(go_ok),        "go",        newer_term, None,           "stale_go"),
+    (31, _not(hold_ok),      "hold",      newer_term, None,           "stale_hold"),
 )  # fmt: skip
 
 # Every role: forget a lost peer, drop its messages (one edge per message), arbitrate for it.
@@ -305,7 +327,16 @@ LOST_PEERS: tuple[Loop, ...] = (
     (33, None,                "reclaim", register,        None,          "register"),
     (34, deferred_due,        None,      answer_deferred, send_deferred, "answer_deferred"),
     (35, None,                PEER_LOST, note_lost,       send_lost,     "peer_lost"),
+    (36, None,                "back",    hear_back,       send_lost,     "hear_back"),
+    (37, admit_due,           None,      admit,           send_welcome,  "take_back"),
+    (38, None,                "welcome", welcomed,        None,          "welcomed"),
     *((40 + i, from_lost, m, None, None, f"from_lost_{m}") for i, m in enumerate(MESSAGES)),
+)  # fmt: skip
+
+# Every role: a robot not stepped for longer than its lease gives up all it held (lease.py).
+FROM_SEARCH: tuple[Row, ...] = (
+   # target    k  prio guard     receive reset  send       name
+    (EXPLORE,  A, 60,  resuming, None,   lapse, send_back, "lapsed"),
 )  # fmt: skip
 
 FROM_EXPLORE: tuple[Row, ...] = (
@@ -388,6 +419,7 @@ def build() -> Automaton:
     edges = [
         *_loops(SEARCH, EVERY_ROLE),
         *_loops(SEARCH, LOST_PEERS),
+        *_edges(SEARCH, FROM_SEARCH),
         *_edges(EXPLORE, FROM_EXPLORE),
         *_edges(CLAIM, FROM_CLAIM),
         *_edges(LEAD, FROM_LEAD),
@@ -446,11 +478,14 @@ def _variables() -> list[Variable]:
     counts = ["ok", "missing", "claim_k", "claim_term", "lead_term", "prev_term", "go_term"]
     counts += ["detour", "detours", "pauses"]
     tables = ["committed", "attached", "bids", "hired", "rejected", "claims", "ignore"]
-    tables += ["lost", "deferred", "answers"]
-    times = ["offer_t", "bid_due", "vol_t", "claim_t", "grace_until"]
+    tables += ["lost", "deferred", "answers", "epochs", "rejoining", "awaiting"]
+    times = ["offer_t", "bid_due", "vol_t", "claim_t", "grace_until", "back_t"]
     return [
         Variable("role", EXPLORE),
         Variable("reported", False),
+        Variable("out", False),
+        Variable("newly_lost", False),
+        Variable("lapse_t", -1.0),  # when the latest lapse began; negative: never (mirrored)
         Variable("prev_leader", NO_OBJECT),
         *(Variable(n, NO_OBJECT) for n in ids),
         *(Variable(n, 0.0) for n in floats),

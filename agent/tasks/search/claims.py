@@ -80,22 +80,30 @@ def object_data(view: View, missing: int) -> dict[str, Scalar]:
 
 def arbiter(view: View, obj: int) -> int:
     """The team member that arbitrates claims on `obj`: ``team[obj % n]``, or, once that one
-    is lost, the next member in team order (cyclically) that this robot does not know lost."""
+    is lost, the next member in team order (cyclically) that this robot does not know lost.
+    A robot once lost arbitrates nothing again, even once it is back (see `is_lost`)."""
     team = cfg(view).team
     lost = view.tuple_var("lost")
     if not lost:
         return team[obj % len(team)]
-    return arbiter_among(team, lost, obj)
+    return arbiter_among(team, lost, obj, view.tuple_var("epochs"))
 
 
-def arbiter_among(team: tuple[int, ...], lost: tuple[float, ...], obj: int) -> int:
-    """The arbiter of `obj` once the robots in `lost` are gone (see `arbiter`)."""
+def arbiter_among(
+    team: tuple[int, ...], lost: tuple[float, ...], obj: int, epochs: tuple[float, ...] = ()
+) -> int:
+    """The arbiter of `obj` once the robots in `lost` are gone (see `arbiter`); should every
+    robot have been lost once, the first of those that are back (`epochs`) arbitrates."""
     n = len(team)
     for step in range(n):
         r = team[(obj + step) % n]
         if float(r) not in lost:
             return r
-    return team[obj % n]  # not reached: a robot never counts itself lost
+    for step in range(n):
+        r = team[(obj + step) % n]
+        if row_of(epochs, r, 2) is not None:
+            return r
+    return team[obj % n]
 
 
 def in_grace(view: View, obj: int) -> bool:
@@ -108,9 +116,46 @@ def in_grace(view: View, obj: int) -> bool:
 
 
 def is_lost(view: View, robot: int) -> bool:
-    """This robot has been told that `robot` is lost (it stays lost for the run)."""
+    """This robot has been told that `robot` is lost and has not taken it back since (a lost
+    robot that resumes comes back through `agent.tasks.search.lease`; it has an epoch then)."""
     lost = view.tuple_var("lost")
-    return bool(lost) and float(robot) in lost
+    if not lost or float(robot) not in lost:
+        return False
+    return row_of(view.tuple_var("epochs"), robot, 2) is None
+
+
+def lost_now(view: View) -> tuple[float, ...]:
+    """The peers this robot counts as lost now (told lost, not back)."""
+    epochs = view.tuple_var("epochs")
+    return tuple(x for x in view.tuple_var("lost") if row_of(epochs, int(x), 2) is None)
+
+
+def row_of(t: tuple[float, ...], key: int, width: int) -> tuple[float, ...] | None:
+    """The row keyed `key` of a flat table of `width`-wide rows (None if there is none)."""
+    for i in range(0, len(t), width):
+        if int(t[i]) == key:
+            return t[i : i + width]
+    return None
+
+
+def epoch_of(view: View, robot: int) -> float | None:
+    """When `robot`'s current epoch began for this robot: its messages sent before are stale
+    (None: no epoch, every message of a peer that is not lost counts)."""
+    row = row_of(view.tuple_var("epochs"), robot, 2)
+    return None if row is None else row[1]
+
+
+def resuming(view: View) -> bool:
+    """This step comes after a stretch longer than the lease in which this robot was not
+    stepped (stopped, or its host did not run it): every claim it held has lapsed, and its
+    peers may have declared it lost (`agent.tasks.search.lease`)."""
+    return view.dt_s > cfg(view).lease_s
+
+
+def is_out(view: View) -> bool:
+    """This robot's claims lapsed and it waits for its peers to take it back: it takes part
+    in nothing, reads nothing but the rejoin handshake and holds no object."""
+    return bool(view.vars["out"])
 
 
 def table_leader(view: View, obj: int) -> int:
@@ -168,7 +213,7 @@ def candidate(view: View) -> ObjectSeen | None:
     A remembered object waits until the role taken instead of it is over (back in Explore).
     """
     objects = obs_of(view).objects
-    if not objects:
+    if not objects or is_out(view):
         return None
     best, best_d = None, math.inf
     own = view.int_var("obj")
@@ -268,9 +313,14 @@ def send_claim_msg(view: View) -> list[Outgoing]:
 
 
 def claim_over(view: View) -> bool:
-    """The claim or the join went unanswered for too long."""
-    if view.int_var("claim_obj") != NO_OBJECT:
-        return view.now_s > view.float_var("claim_t") + cfg(view).claim_timeout_s
+    """The claim or the join went unanswered for too long; or the claim is this robot's to
+    settle (its arbiter was lost) and the object is out of sight (`granted_ok`)."""
+    j = view.int_var("claim_obj")
+    if j != NO_OBJECT:
+        if view.now_s > view.float_var("claim_t") + cfg(view).claim_timeout_s:
+            return True
+        mine = arbiter(view, j) == view.robot and not in_grace(view, j)
+        return mine and seen(view, j) is None and table_leader(view, j) in (NO_OBJECT, view.robot)
     return not vol_pending(view)
 
 
@@ -400,7 +450,7 @@ def send_deferred(view: View) -> list[Outgoing]:
     out = []
     for i in range(0, len(t), 4):
         j, r, term, leader = int(t[i]), int(t[i + 1]), int(t[i + 2]), int(t[i + 3])
-        data: dict[str, Scalar] = {"j": j, "t": term, "l": leader}
+        data = grant_data(view, j, term, leader)
         out.append(msg("granted" if leader == r else "taken", r, data))
     return out
 
@@ -409,7 +459,7 @@ def answer_claim(view: View) -> list[Outgoing]:
     """granted (to the object's leader) or taken (naming the leader)."""
     j = int(md(view, "j"))
     leader = table_leader(view, j)
-    data: dict[str, Scalar] = {"j": j, "t": int(md(view, "t")), "l": leader}
+    data = grant_data(view, j, int(md(view, "t")), leader)
     return [msg("granted" if leader == sender(view) else "taken", sender(view), data)]
 
 
@@ -422,13 +472,44 @@ def release(view: View) -> Assign:
     return {}
 
 
-def granted_ok(view: View) -> bool:
-    """The grant answers this robot's pending claim."""
-    return (
-        role(view) in (CLAIM, APPROACH)
-        and md(view, "j") == view.int_var("claim_obj")
-        and md(view, "t") == view.int_var("claim_term")
+def answers_claim(view: View) -> bool:
+    """The received answer is to this robot's pending claim (its object and term)."""
+    mine = md(view, "j") == view.int_var("claim_obj") and md(view, "t") == view.int_var(
+        "claim_term"
     )
+    return bool(mine)
+
+
+def granted_ok(view: View) -> bool:
+    """The grant answers this robot's pending claim, and, if the arbiter asks for it
+    (`grant_data`), the object is in sight."""
+    if role(view) not in (CLAIM, APPROACH) or not answers_claim(view):
+        return False
+    assert view.msg is not None
+    return not view.msg.data.get("s") or seen(view, int(md(view, "j"))) is not None
+
+
+def grant_data(view: View, j: int, term: int, leader: int) -> dict[str, Scalar]:
+    """What an answer to a claim says: the object, the claim's term, its leader; and ``s``
+    from an arbiter that knows of a loss. Without losses an object's claim leaves the table
+    only when its leader gives the object up undelivered, so the table remembers the leader
+    of every object delivered; a lost leader's claims are dropped (and a new arbiter's table
+    lacks what the lost one knew), so such an arbiter may grant an object that was delivered
+    just before: delivered objects vanish from sight, and ``s`` asks the claimer to take the
+    grant only if it sees the object."""
+    data: dict[str, Scalar] = {"j": j, "t": term, "l": leader}
+    if view.tuple_var("lost"):
+        data["s"] = 1
+    return data
+
+
+def drop_granted(view: View) -> Assign:
+    """A grant this robot will not take: if it answers its pending claim (the arbiter asked
+    for the object in sight, and it is not), the claim is over (a robot in Claim gives the
+    object up)."""
+    if role(view) in (CLAIM, APPROACH) and answers_claim(view):
+        return {"claim_obj": NO_OBJECT}
+    return {}
 
 
 def taken(view: View) -> Assign:
@@ -544,10 +625,22 @@ def resign_stale(view: View) -> list[Outgoing]:
 
 
 def from_lost(view: View) -> bool:
-    """The received message comes from a peer this robot knows is lost: it is dropped unread
-    (whatever it was sent before dying, or was still in the mailbox when the loss was told)."""
-    lost = view.tuple_var("lost")
-    return bool(lost) and float(sender(view)) in lost
+    """The received message is dropped unread: its sender is lost (and not back), or the
+    message was sent before the sender's current epoch began (before it was taken back, or
+    before it took this robot back: whatever it sent then, or was still in a mailbox, belongs
+    to claims that have lapsed), or this robot's own claims have lapsed (`resuming`, `is_out`:
+    then it reads only the rejoin handshake, ``back`` and ``welcome``, and losses)."""
+    if is_out(view) or resuming(view):
+        return True
+    lost, epochs = view.tuple_var("lost"), view.tuple_var("epochs")
+    if not lost and not epochs:
+        return False
+    p = sender(view)
+    row = row_of(epochs, p, 2)
+    if row is not None:
+        assert view.msg is not None
+        return view.msg.t_s < row[1]
+    return float(p) in lost
 
 
 def leads(view: View) -> bool:
@@ -556,9 +649,11 @@ def leads(view: View) -> bool:
     return r == LEAD or (r == TRANSPORT and view.int_var("leader") == view.robot)
 
 
-def _successor(team: tuple[int, ...], lost: tuple[float, ...], robot: int) -> int:
+def _successor(
+    team: tuple[int, ...], lost: tuple[float, ...], robot: int, epochs: tuple[float, ...]
+) -> int:
     """Who arbitrates what `robot` arbitrated, once the robots in `lost` (with it) are gone."""
-    return arbiter_among(team, lost, team.index(robot)) if robot in team else NO_OBJECT
+    return arbiter_among(team, lost, team.index(robot), epochs) if robot in team else NO_OBJECT
 
 
 def _claim_afresh(view: View, obj: int) -> Assign:
@@ -575,34 +670,49 @@ def _claim_afresh(view: View, obj: int) -> Assign:
 
 
 def note_lost(view: View) -> Assign:
-    """A peer is lost (``peer_lost``, its sender): the books every role keeps forget it.
+    """A peer is lost (``peer_lost``, its sender): the books every role keeps forget it (see
+    `lose`); nothing changes if this robot counts it lost already."""
+    p = sender(view)
+    if p == view.robot or is_lost(view, p):
+        return {"newly_lost": False}
+    return lose(view, p)
 
-    It joins the lost peers for good; its claims (as a leader) leave this robot's arbiter
-    table and its deferred claims and bids are dropped. The robot that now arbitrates what the
-    lost peer did starts its handover grace. A volunteer to the lost peer is void: a robot in
-    Claim that was joining it claims the object afresh. A pending claim the lost peer was to
-    answer goes to the new arbiter (`send_lost`), or stays with this robot in Claim if that is
-    it (an optional claim from Approach is dropped). A leader that now arbitrates its own
-    object records its claim itself. The roles' own edges do the rest
+
+def lose(view: View, p: int) -> Assign:
+    """Peer `p` is lost: the books every role keeps forget it.
+
+    It joins the lost peers, and arbitrates nothing again (the first time it is lost); its
+    epoch ends (a robot that was lost comes back only by rejoining); its claims (as a leader)
+    leave this robot's arbiter table and its deferred claims and bids are dropped; this robot
+    no longer waits for its welcome. The robot that now arbitrates what the lost peer did
+    starts its handover grace. A volunteer to the lost peer is void: a robot in Claim that was
+    joining it claims the object afresh. A pending claim the lost peer was to answer goes to
+    the new arbiter (`send_lost`), or stays with this robot in Claim if that is it (an
+    optional claim from Approach is dropped). A leader that now arbitrates its own object
+    records its claim itself. The roles' own edges do the rest
     (`agent.tasks.search.automaton`).
     """
-    p = sender(view)
-    lost = view.tuple_var("lost")
-    if p == view.robot or float(p) in lost:
-        return {}
-    now_lost = (*lost, float(p))
+    lost, epochs = view.tuple_var("lost"), view.tuple_var("epochs")
+    newly = float(p) not in lost  # it arbitrated until now
+    now_lost = (*lost, float(p)) if newly else lost
+    now_epochs = without(epochs, p, 2)
     c = cfg(view)
     claims = view.tuple_var("claims")
     kept: list[float] = []
     for i in range(0, len(claims), 3):
         if int(claims[i + 1]) != p:
             kept.extend(claims[i : i + 3])
+    awaiting = tuple(x for x in view.tuple_var("awaiting") if int(x) != p)
     assign: Assign = {
         "lost": now_lost,
+        "epochs": now_epochs,
+        "newly_lost": newly,
+        "awaiting": awaiting,
+        "out": is_out(view) and bool(awaiting),
         "deferred": _without_claimer(view.tuple_var("deferred"), None, p),
         "bids": without(view.tuple_var("bids"), p, 2),
     }
-    if _successor(c.team, now_lost, p) == view.robot:
+    if newly and _successor(c.team, now_lost, p, now_epochs) == view.robot:
         assign["grace_until"] = view.now_s + c.handover_s
     r, obj = role(view), view.int_var("obj")
     if view.int_var("vol_leader") == p:
@@ -610,13 +720,13 @@ def note_lost(view: View) -> Assign:
         if r == CLAIM and view.int_var("claim_obj") == NO_OBJECT and view.int_var("vol_obj") == obj:
             assign.update(_claim_afresh(view, obj))
     pending = view.int_var("claim_obj")
-    if pending != NO_OBJECT and arbiter_among(c.team, lost, pending) == p:
-        if r == APPROACH and arbiter_among(c.team, now_lost, pending) == view.robot:
+    if newly and pending != NO_OBJECT and arbiter_among(c.team, lost, pending, epochs) == p:
+        if r == APPROACH and arbiter_among(c.team, now_lost, pending, now_epochs) == view.robot:
             assign["claim_obj"] = NO_OBJECT
         else:
             assign["claim_t"] = view.now_s
-    inherit = obj != NO_OBJECT and arbiter_among(c.team, lost, obj) == p
-    if inherit and leads(view) and arbiter_among(c.team, now_lost, obj) == view.robot:
+    inherit = newly and obj != NO_OBJECT and arbiter_among(c.team, lost, obj, epochs) == p
+    if inherit and leads(view) and arbiter_among(c.team, now_lost, obj, now_epochs) == view.robot:
         row = (float(obj), float(view.robot), float(view.int_var("lead_term")))
         kept = [*without(tuple(kept), obj, 3), *row]
     assign["claims"] = tuple(kept)
@@ -624,18 +734,22 @@ def note_lost(view: View) -> Assign:
 
 
 def send_lost(view: View) -> list[Outgoing]:
-    """After `note_lost`: a leader whose arbiter was lost re-registers with the new one
+    """After `lose`: a leader whose arbiter was lost re-registers with the new one
     (``reclaim``, with its lead term, so its later release matches); a claim the lost peer
-    was to answer, or one made afresh, goes to the object's arbiter now."""
+    was to answer, or one made afresh, goes to the object's arbiter now. A robot whose own
+    claims lapsed this step sends nothing: the lapse drops them all."""
+    if resuming(view):
+        return []
     p = sender(view)
     team = cfg(view).team
-    before = tuple(x for x in view.tuple_var("lost") if int(x) != p)
     out: list[Outgoing] = []
     obj = view.int_var("obj")
-    if leads(view) and obj != NO_OBJECT and arbiter_among(team, before, obj) == p:
-        dest = arbiter(view, obj)
-        if dest != view.robot:
-            out.append(msg("reclaim", dest, {"j": obj, "t": view.int_var("lead_term")}))
+    if view.vars["newly_lost"] and leads(view) and obj != NO_OBJECT:
+        before = tuple(x for x in view.tuple_var("lost") if int(x) != p)
+        if arbiter_among(team, before, obj, view.tuple_var("epochs")) == p:
+            dest = arbiter(view, obj)
+            if dest != view.robot:
+                out.append(msg("reclaim", dest, {"j": obj, "t": view.int_var("lead_term")}))
     if view.int_var("claim_obj") != NO_OBJECT and view.float_var("claim_t") == view.now_s:
         out += send_claim_msg(view)
     return out

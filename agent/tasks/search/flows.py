@@ -70,6 +70,7 @@ DEFAULTS: Mapping[str, Any] = {
     "stuck_m": 0.3,
     "detour_s": 4.0,
     "handover_s": 5.0,
+    "lease_s": 2.25,  # the binding gives the run's: agent.liveness.lease_s of its deadline
 }
 
 TOUCH_M = 0.05  # closer than this to an object in the way, a robot backs off before going round
@@ -124,6 +125,7 @@ class SearchConfig:
     stuck_m: float
     detour_s: float
     handover_s: float  # a new arbiter's grace: it grants no new claim on what it took over
+    lease_s: float  # a robot not stepped for longer has lost every claim (peers may lose it)
 
 
 CONFIG_FIELDS = frozenset(f.name for f in fields(SearchConfig))

@@ -30,6 +30,7 @@ from agent.tasks.search.claims import (
     in_grace,
     is_lost,
     local_free,
+    lost_now,
     md,
     msg,
     object_data,
@@ -124,6 +125,15 @@ def go_ok(view: View) -> bool:
 def hold_ok(view: View) -> bool:
     """The leader's hold, newer than any go or hold seen."""
     return role(view) == TRANSPORT and _from_leader(view)
+
+
+def newer_term(view: View) -> Assign:
+    """A go or hold of the leader's, newer than any seen, that asks for the role this robot
+    is in already (a go while carrying, a hold while waiting: it overtook an older hold or
+    go): take its term, so the older one, arriving later, is stale. The newest term wins."""
+    if role(view) in (ATTACH, TRANSPORT) and _from_leader(view):
+        return {"go_term": int(md(view, "t"))}
+    return {}
 
 
 # -- taking roles --------------------------------------------------------------------------------
@@ -505,9 +515,9 @@ def _has_lost(t: tuple[float, ...], lost: tuple[float, ...]) -> bool:
 
 def member_lost(view: View) -> bool:
     """The leader counts (or has as attached) a robot it knows is lost."""
-    lost = view.tuple_var("lost")
-    if not lost:
+    if not view.tuple_var("lost"):
         return False
+    lost = lost_now(view)
     if _has_lost(view.tuple_var("committed"), lost):
         return True
     return _has_lost(view.tuple_var("attached"), lost)
@@ -515,7 +525,7 @@ def member_lost(view: View) -> bool:
 
 def drop_lost(view: View) -> Assign:
     """Free the slots of the lost robots, and offer them at once."""
-    lost = view.tuple_var("lost")
+    lost = lost_now(view)
     committed = tuple(x for x in view.tuple_var("committed") if x not in lost)
     return {
         "committed": committed,
@@ -568,11 +578,11 @@ def _claim_here(view: View) -> bool:
 
 def claim_here_free(view: View) -> bool:
     """In Claim, with a claim that this robot now arbitrates itself (its arbiter was lost),
-    the grace over and no other leader recorded: it leads."""
-    return _claim_here(view) and table_leader(view, view.int_var("claim_obj")) in (
-        NO_OBJECT,
-        view.robot,
-    )
+    the grace over, no other leader recorded and the object in sight: it leads (out of
+    sight, the claim is over: `claim_over`)."""
+    j = view.int_var("claim_obj")
+    free = _claim_here(view) and table_leader(view, j) in (NO_OBJECT, view.robot)
+    return free and seen(view, j) is not None
 
 
 def claim_here_taken(view: View) -> bool:
