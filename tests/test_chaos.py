@@ -376,11 +376,8 @@ def test_the_report_counts_each_verdict_in_its_column() -> None:
 
 # -- the fixed-seed batch ------------------------------------------------------------------------
 
-# Run with `rolecast chaos --runs 1000 --seed 1`, pauses make two leaders in manipulation (a
-# paused leader is declared lost, a new one elected, and the old one leads again on resuming
-# until it hears the new term). Until the mechanism handles that, the in-suite batch leaves
-# pauses out (`--drop pause`) and must then be safe; the command reports the pause cases.
-BATCH_DROP: tuple[str, ...] = ("pause",)
+# Every fault kind, pauses included: exclusive roles and search claims are held on leases.
+BATCH_DROP: tuple[str, ...] = ()
 
 
 def _dropped_fault_free(row: Mapping[str, str]) -> bool:
@@ -403,4 +400,4 @@ def test_a_fixed_seed_batch_is_safe(tmp_path: Path) -> None:
     ]
     assert not unsafe, "\n".join(unsafe)
     kinds = {k for r in rows for k in str(r["fault_kinds"]).split(";")}
-    assert {"loss", "burst", "partition", "kill"} <= kinds  # the faults the batch is safe under
+    assert {"loss", "burst", "partition", "kill", "pause"} <= kinds  # all safe under

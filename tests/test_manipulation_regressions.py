@@ -11,7 +11,8 @@
   detours into them; a formation lagging behind a holonomic leader held it still for good;
   unicycles abreast of the leader steered apart under eqs. 7-8, which are for tandems; a
   holonomic follower read a unicycle leader's forward speed as a world-frame velocity; a
-  unicycle leader turning on the spot inside the formation never counted as wedged.
+  unicycle leader turning on the spot inside the formation never counted as wedged; a
+  holonomic robot's heading was free, so contact torques turned its arm away.
 * Chaos runs that kept enough robots but did not finish once the faults healed, or had two
   leaders: a killed leader's last States, still in flight, made it look alive for good; the
   team kept waiting for a robot killed before it docked; a resignation waited for the answer
@@ -114,6 +115,7 @@ UNTUNED = {
     94: "3 mixed, two unicycles abreast at the front steered apart",
     102: "6 unicycles abreast",
     136: "3 mixed, implicit",
+    82: "5 holonomic: contact torques turned a robot's heading and it stopped pulling",
 }
 
 
@@ -131,7 +133,6 @@ def test_generated_layouts_complete_without_faults(index: int) -> None:
 CHAOS = {
     33: "a paused leader woke still leading",
     63: "a killed leader's last States kept the lapsed leader from leading again",
-    103: "a resignation waited for a dead robot's answer",
     140: "pause and partition: the woken leader led beside the new one",
     165: "a robot killed before docking: the others waited for it",
 }

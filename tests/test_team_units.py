@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from agent.engine import RoleEngine
+from agent.automaton.model import EdgeKind
+from agent.engine import RoleEngine, Transition
 from agent.latency import Histogram, upper_edge_s
 from agent.liveness import Liveness, heartbeat_deadline_s
 from agent.process import HOLD_MAX_S, _due
@@ -16,8 +17,10 @@ from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
+from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import RunOptions
 from rolecast.tasks.registry import binding_for
+from rolecast.team.summary import SILENT, _end_the_silent
 from scenarios import load_scenario
 from wire.messages import Event, State
 from world.pacing import Pacer
@@ -151,3 +154,22 @@ def test_a_leader_that_sees_a_higher_term_lead_steps_down() -> None:
     rival = State(sender=2, seq=10_000, t_s=world.t_s, role="Lead", term=term + 1)
     leader.step(world.t_s + 0.1, world.observe()[1], (rival,))
     assert leader.mode == "Follow" and leader.vars["term"] == term + 1
+
+
+def test_a_robot_still_stopped_at_the_end_holds_its_role_only_to_its_lease() -> None:
+    def lead(t_s: float, robot: int, source: str) -> Transition:
+        return Transition(t_s, robot, source, "Lead", EdgeKind.REALLOCATION, "x")
+
+    # Robot 2 leads, is stopped after its step at 4.7 s and never steps again; robot 1 is
+    # elected at 5.9 s, after the stopped one's lease (0.9 s) has run out.
+    trace = Trace({1: "Follow", 2: "Follow"}, [lead(0.1, 2, "Follow"), lead(5.9, 1, "Follow")])
+    assert len(exclusive_overlaps(trace.initial, trace.transitions, ("Lead",), 23.0)) == 1
+    _end_the_silent(trace, {1: 22.9, 2: 4.7}, 0.9, 23.0)
+    assert [(t.t_s, t.robot, t.target) for t in trace.transitions if t.target == SILENT] == [
+        (4.7 + 0.9, 2, SILENT)
+    ]
+    assert exclusive_overlaps(trace.initial, trace.transitions, ("Lead",), 23.0) == []
+    # A robot that stepped again reports its own lapse: nothing is added for it.
+    again = Trace({2: "Follow"}, [lead(0.1, 2, "Follow"), lead(9.0, 2, "Follow")])
+    _end_the_silent(again, {2: 4.7}, 0.9, 23.0)
+    assert all(t.target != SILENT for t in again.transitions)

@@ -133,6 +133,7 @@ class WorldOutcome:
     wall_s: float = 0.0
     robots_lost: dict[int, str] = field(default_factory=dict)
     gone_at_s: dict[int, float] = field(default_factory=dict)  # sim time each token went
+    answered_at_s: dict[int, float] = field(default_factory=dict)  # each robot's latest step
     commands_late: dict[int, int] = field(default_factory=dict)
     finals: set[int] = field(default_factory=set)
     bus: dict[str, int] = field(default_factory=dict)  # the world's ZenohBus counters
@@ -367,6 +368,7 @@ class WorldProcess:
         if robot != msg.sender or body is None or msg.t_s < body.answered_s:
             return
         body.answered_s = msg.t_s
+        self.outcome.answered_at_s[msg.sender] = msg.t_s
         self._pending[msg.sender] = msg
         if body.silent:
             body.silent = False

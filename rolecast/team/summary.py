@@ -33,6 +33,8 @@ from typing import Any
 from agent.automaton.model import EdgeKind
 from agent.engine import EngineEvent, RoleEngine, Transition
 from agent.latency import Histogram
+from agent.liveness import heartbeat_deadline_s, lease_s
+from agent.process import HEARTBEAT_PERIOD_S
 from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
 from wire.messages import Event
@@ -265,6 +267,41 @@ def _end_the_gone(trace: Trace, gone_at_s: Mapping[int, float]) -> None:
     trace.transitions.sort(key=lambda t: (t.t_s, t.robot))  # stable: keeps each robot's order
 
 
+SILENT = "Silent"
+
+
+def _end_the_silent(
+    trace: Trace, answered_at_s: Mapping[int, float], lease_s: float, end_s: float
+) -> None:
+    """A robot that stopped stepping holds no exclusive role beyond its lease.
+
+    Its lease (`agent.engine`) runs from confirmations of States it sent, so it ends at most
+    ``lease_s`` after its latest step; a robot that wakes again records the lapse itself, but
+    one still stopped when the run ends (SIGSTOP) reports nothing more, and its last role
+    would last to the end of the trace. It moves to "Silent" when its lease must have ended.
+    """
+    for robot, answered_s in sorted(answered_at_s.items()):
+        until_s = answered_s + lease_s
+        later = [t for t in trace.transitions if t.robot == robot and t.t_s > answered_s]
+        if until_s >= end_s or later:
+            continue
+        mode = trace.initial.get(robot, SILENT)
+        for t in trace.transitions:
+            if t.robot == robot:
+                mode = t.target
+        if mode in (LOST, SILENT):
+            continue
+        quiet = Transition(until_s, robot, mode, SILENT, EdgeKind.REALLOCATION, "lease ended")
+        trace.transitions.append(quiet)
+    trace.transitions.sort(key=lambda t: (t.t_s, t.robot))
+
+
+def _lease_of(replicas: Mapping[int, RoleEngine], opts: RunOptions) -> float:
+    """The lease the robots hold exclusive roles on (`agent.process` sets it so)."""
+    period_s = next(iter(replicas.values())).state_period_s or HEARTBEAT_PERIOD_S
+    return lease_s(heartbeat_deadline_s(period_s, opts.loss_p), period_s)
+
+
 def summarize(
     binding: Binding,
     world: WorldSim,
@@ -278,6 +315,7 @@ def summarize(
     trace = collector.trace({r: collector.initial.get(r, e.mode) for r, e in replicas.items()})
     end_s = outcome.t_s
     _end_the_gone(trace, outcome.gone_at_s)
+    _end_the_silent(trace, outcome.answered_at_s, _lease_of(replicas, opts), end_s)
     overlaps = exclusive_overlaps(trace.initial, trace.transitions, binding.exclusive, end_s)
     changes = trace.role_changes()
     _replicas(replicas, collector)

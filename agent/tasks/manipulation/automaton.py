@@ -432,6 +432,11 @@ def _peer_term(view: View) -> int:
     return max((s.term for s in view.peers.values()), default=0)
 
 
+def _keep_heading(view: View) -> Effect:
+    """Entering Transport: the heading a holonomic robot keeps while it carries."""
+    return Effect({"heading_ref": f.obs_of(view).pose[2]})
+
+
 def _restart(name: str) -> Action:
     """An entry action that restarts timer `name`."""
 
@@ -449,7 +454,8 @@ def build() -> Automaton:
     modes = [
         Mode(DOCK, f.dock_flow, doc="approach the grasp point and grasp (paper §5.1)"),
         Mode(DOCKED, f.hold_flow, doc="holding; waiting for every teammate to dock"),
-        Mode(TRANSPORT, initial=FOLLOW, doc="carry the box: Lead | Follow"),
+        Mode(TRANSPORT, initial=FOLLOW, on_entry=_keep_heading,
+             doc="carry the box: Lead | Follow"),
         Mode(LEAD, f.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
              rates={"wedged_s": f.wedge_rate}, doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, f.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
@@ -589,6 +595,7 @@ def _variables() -> list[Variable]:
         Variable("saw_lead", False),
         Variable("lapsed", False),  # this robot's lease lapsed while it led (failover)
         Variable("resigned_at_s", 0.0),
+        Variable("heading_ref", 0.0),  # a holonomic robot's heading as it began to carry
         timer("lead_s"),
         timer("wait_s"),
         timer("follow_s"),

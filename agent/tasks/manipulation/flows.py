@@ -69,7 +69,8 @@ DEFAULTS: Mapping[str, Any] = {
     "return_back_s": 2.5,
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
-    "estimate_stale_s": 1.0,  # a follower's news of the leader older than this: yield to the arm
+    "estimate_stale_s": 1.0,
+    "heading_gain": 2.0,  # a follower's news of the leader older than this: yield to the arm
 }
 
 
@@ -273,7 +274,7 @@ def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
             cut = -0.5 * speed - along
             ex, ey = ex + cut * v[0] / speed, ey + cut * v[1] / speed
     ux, uy = limit_norm(v[0] + ex, v[1] + ey, 1.5 * float(p(view, "speed_mps")))
-    return Actuation((ux, uy, 0.0), grasp(view))
+    return Actuation((ux, uy, keep_heading(view)), grasp(view))
 
 
 def _lead_unicycle(view: View, waypoint: Point) -> Actuation:
@@ -331,7 +332,7 @@ def follow_flow(view: View) -> Actuation:
             float(p(view, "arm_gain")),
         )
         ux, uy = limit_norm(u[0], u[1], 1.5 * float(p(view, "speed_mps")))
-        return Actuation((ux, uy, 0.0), grasp(view))
+        return Actuation((ux, uy, keep_heading(view)), grasp(view))
     if _in_tandem(view, leader):
         return _follow_unicycle(view, leader)
     return _follow_unicycle_beside(view, leader)
@@ -381,6 +382,16 @@ def _follow_unicycle_beside(view: View, leader: State) -> Actuation:
     return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
 
+def keep_heading(view: View) -> float:
+    """A holonomic robot's turn rate that keeps the heading it had as it began to carry.
+
+    Its heading is otherwise free, and the box's contact torques turn it (20-40 degrees): its
+    arm, fixed to its body, then no longer points where it was docked and it stops pulling.
+    """
+    err = wrap(view.float_var("heading_ref") - obs_of(view).pose[2])
+    return float(p(view, "heading_gain")) * err
+
+
 def _yield_to_arm(view: View) -> Actuation:
     """Follow the box by the arm alone: move so as to relax it, as far as the drive allows.
 
@@ -394,7 +405,7 @@ def _yield_to_arm(view: View) -> Actuation:
     if holonomic(view):
         ax, ay = to_world(obs.pose, obs.arm[0], obs.arm[1])
         ux, uy = limit_norm(k * ax, k * ay, 1.5 * float(p(view, "speed_mps")))
-        return Actuation((ux, uy, 0.0), grasp(view))
+        return Actuation((ux, uy, keep_heading(view)), grasp(view))
     v = k * obs.arm[0]
     omega = float(p(view, "arm_gain_lateral")) * obs.arm[1]
     radius = float(p(view, "turn_radius_m")[view.robot])
