@@ -397,8 +397,11 @@ def _implicit_take(view: View) -> bool:
     felt = view.float_var("stall_s") >= float(f.p(view, "stall_s"))
     given_up = view.peers[namer].role != WAIT  # it waited its back_s out and nobody took over
     # A robot that gave the lead away takes it back only after it has heard another robot
-    # lead (or wait, which only a leader enters) since, and then heard it stop.
-    handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"])
+    # lead (or wait, which only a leader enters) since, and then heard it stop — or hears
+    # its heir name it with a higher term than its own (so someone led after it: all of
+    # that robot's States while it led may have been lost).
+    later = view.peers[namer].term > view.int_var("term")
+    handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"]) or later
     waited = view.float_var("follow_s") >= cooldown
     return waited and handed_over and (felt or given_up)
 
