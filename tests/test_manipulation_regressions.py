@@ -131,16 +131,17 @@ def test_generated_layouts_complete_without_faults(index: int) -> None:
 
 
 CHAOS = {
-    33: "a paused leader woke still leading",
-    63: "a killed leader's last States kept the lapsed leader from leading again",
-    140: "pause and partition: the woken leader led beside the new one",
-    165: "a robot killed before docking: the others waited for it",
+    (1, 33): "a paused leader woke still leading",
+    (1, 63): "a killed leader's last States kept the lapsed leader from leading again",
+    (1, 140): "pause and partition: the woken leader led beside the new one",
+    (1, 165): "a robot killed before docking: the others waited for it",
+    (2, 750): "a robot paused while docked woke and was elected beside the leader",
 }
 
 
-@pytest.mark.parametrize("index", sorted(CHAOS))
-def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(index: int) -> None:
-    outcome = run_case(Case(1, index, "manipulation"), baseline=False)
-    what = f"{CHAOS[index]}: {outcome.case.replay()}"
+@pytest.mark.parametrize(("root", "index"), sorted(CHAOS))
+def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: int) -> None:
+    outcome = run_case(Case(root, index, "manipulation"), baseline=False)
+    what = f"{CHAOS[root, index]}: {outcome.case.replay()}"
     assert not outcome.violations, (outcome.violations, what)
     assert outcome.liveness == "ok", what

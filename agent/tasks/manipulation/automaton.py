@@ -172,11 +172,16 @@ def _first(view: View) -> int:
 
 
 def _elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and _first(view) == view.robot
+    return _all_docked(view) and f.holding(view) and _first(view) == view.robot and not _led(view)
 
 
 def _not_elected(view: View) -> bool:
-    return _all_docked(view) and f.holding(view) and _first(view) != view.robot
+    return _all_docked(view) and f.holding(view) and (_first(view) != view.robot or _led(view))
+
+
+def _led(view: View) -> bool:
+    """A peer already holds the lead (it was elected while this robot was not heard)."""
+    return any(manip_failover.holds_lead(s) for s in view.peers.values())
 
 
 def _first_leader(view: View) -> Mapping[str, Value]:
