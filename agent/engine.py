@@ -338,7 +338,7 @@ class RoleEngine:
             self._receive(now_s, inbox, step)
         if self._mailbox:
             self._receive_self(step)
-        if self.lease_s is not None:
+        if self.lease_s is not None and self._exclusive:  # nothing to hold without them
             self._check_lease(now_s, previous_s)
         taken = self._discrete(step)
         if self._plan.invariants:
@@ -386,7 +386,7 @@ class RoleEngine:
                 known = self._peers.get(msg.sender)
                 if known is None or msg.seq > known.seq:  # reordered broadcasts are stale
                     self._peers[msg.sender] = msg
-                    if self.lease_s is not None:
+                    if self.lease_s is not None and self._exclusive:
                         self._heard_from(msg)
             elif type(msg) is Ack:
                 if msg.dest == self.robot:
