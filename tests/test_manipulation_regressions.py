@@ -136,6 +136,7 @@ CHAOS = {
     (1, 140): "pause and partition: the woken leader led beside the new one",
     (1, 165): "a robot killed before docking: the others waited for it",
     (2, 750): "a robot paused while docked woke and was elected beside the leader",
+    (3, 891): "a resigner that learnt of a loss elected itself while its heir took over",
 }
 
 

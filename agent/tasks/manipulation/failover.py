@@ -64,8 +64,16 @@ def lowest_survivor(view: View) -> bool:
     return view.robot <= min((r for r in view.peers if r != lost), default=view.robot)
 
 
+def _handing_over(view: View) -> bool:
+    """This robot gave the lead to a named heir that is not the lost robot and has not yet
+    been heard to lead: the heir is taking over (implicitly, by the arm), not the lead gone."""
+    heir = view.int_var("heir")
+    resigned, seen = bool(view.vars["resigned"]), bool(view.vars["saw_lead"])
+    return resigned and not seen and heir >= 0 and heir != _lost(view) and heir != view.robot
+
+
 def _elect_me(view: View) -> bool:
-    return lead_gone(view) and lowest_survivor(view)
+    return lead_gone(view) and lowest_survivor(view) and not _handing_over(view)
 
 
 def _elect_other(view: View) -> bool:
