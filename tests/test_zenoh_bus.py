@@ -210,9 +210,10 @@ async def test_a_burst_wakes_the_loop_far_fewer_times_than_messages(
         wakeups = a.stats.wakeups - before.wakeups
         print(f"burst: {count} messages, {wakeups} wake-ups ({wakeups / count:.4f} per message)")
         assert got == list(range(count)), f"{len(got)} of {count} arrived, {a.stats}"
-        # Typically 0.001-0.03 wake-ups a message; with both cores busy with other processes,
-        # arrivals come in smaller groups and up to 0.075 was seen.
-        assert wakeups < count / 10
+        # Typically 0.001-0.03 wake-ups a message alone; with both cores busy with other
+        # processes up to 0.075 was seen, and late in the full suite (a pytest process that
+        # has run 700 tests) 0.12-0.13. One wake-up per message would be 1.
+        assert wakeups < count / 4
         sender.stdin.close()
         assert await asyncio.wait_for(sender.wait(), WAIT_S) == 0
     finally:
