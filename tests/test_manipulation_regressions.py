@@ -17,7 +17,16 @@
   leaders: a killed leader's last States, still in flight, made it look alive for good; the
   team kept waiting for a robot killed before it docked; a resignation waited for the answer
   of a dead robot, then offered the backup to it, and resigned again at once; a leader paused
-  while the others elected a new one still led when it woke (now: leases, `agent.engine`).
+  while the others elected a new one still led when it woke (now: leases, `agent.engine`); a
+  robot paused for 5 s counted the pause as 5 s of being wedged (evidence timers now count
+  at most `flows.EVIDENCE_DT_S` a step); a lone survivor resigned with nobody to take over
+  (it now backs up itself); docking in turn waited for a robot killed before its turn.
+* Grasps broken in unicycle and mixed teams (``rolecast chaos``, root seeds 1 and 2): a
+  unicycle at the box's front, beside the leader, relaxed its arm by turning the way eqs.
+  7-8's g turns a tandem follower, and jackknifed; a unicycle leader turning towards a
+  detour swung its latch point off the box. Now a robot beside the leader turns by where its
+  latch is (`flows.lateral_gain`), and every robot that holds the box gives way to it before
+  its arm's limit (`agent.tasks.manipulation.arm`).
 """
 
 from __future__ import annotations
@@ -135,6 +144,8 @@ CHAOS = {
     (1, 63): "a killed leader's last States kept the lapsed leader from leading again",
     (1, 140): "pause and partition: the woken leader led beside the new one",
     (1, 165): "a robot killed before docking: the others waited for it",
+    (2, 38): "a lone survivor, back from a pause, resigned to its dead teammate and waited",
+    (2, 109): "a robot killed before its turn to dock: the next in turn waited for it",
     (2, 750): "a robot paused while docked woke and was elected beside the leader",
     (3, 891): "a resigner that learnt of a loss elected itself while its heir took over",
 }
@@ -146,3 +157,21 @@ def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: 
     what = f"{CHAOS[root, index]}: {outcome.case.replay()}"
     assert not outcome.violations, (outcome.violations, what)
     assert outcome.liveness == "ok", what
+
+
+GRASPS = {
+    (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
+    (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
+    (2, 31): "a grasp broke in a mixed team of six",
+    (2, 60): "a grasp broke in a unicycle team of four carrying a box that needs three",
+    (2, 279): "a grasp broke in a unicycle team of six",
+}
+
+
+@pytest.mark.parametrize(("root", "index"), sorted(GRASPS))
+def test_no_grasp_breaks_in_chaos_cases_that_broke_one(root: int, index: int) -> None:
+    outcome = run_case(Case(root, index, "manipulation"), baseline=False)
+    assert not outcome.violations, (
+        outcome.violations,
+        f"{GRASPS[root, index]}: {outcome.case.replay()}",
+    )

@@ -14,7 +14,7 @@ from agent.spec import EngineSpec
 from agent.tasks import manipulation
 from agent.tasks.manipulation import flows
 from rolecast.tasks.base import Binding, Point, RunOptions
-from scenarios.schema import BoxObject, CarriedObject, Drive, Scenario
+from scenarios.schema import BoxObject, CarriedObject, Drive, Robot, Scenario
 from wire.body import Observation
 from world.sim import WorldSim
 
@@ -40,6 +40,11 @@ def _anchors_world(obj: CarriedObject, robots: int) -> list[Point]:
     return [(x + c * ax - s * ay, y + s * ax + c * ay) for ax, ay in local]
 
 
+def _reach(sc: Scenario, robot: Robot) -> float:
+    """How far outside its anchor a robot docks: its radius and half its arm's reach."""
+    return sc.robot_type(robot).diameter_m / 2 + sc.arm_of(robot).rest_length_m * 0.5
+
+
 def dock_points(sc: Scenario, obj: CarriedObject) -> dict[int, Point]:
     """Each robot's docking position: outside its anchor (nearest free one, in id order)."""
     anchors = _anchors_world(obj, len(sc.robots))
@@ -54,8 +59,7 @@ def dock_points(sc: Scenario, obj: CarriedObject) -> dict[int, Point]:
         ax, ay = anchors[j]
         dx, dy = ax - obj.pose[0], ay - obj.pose[1]
         norm = math.hypot(dx, dy) or 1.0
-        rtype = sc.robot_type(robot)
-        reach = rtype.diameter_m / 2 + sc.arm_of(robot).rest_length_m * 0.5
+        reach = _reach(sc, robot)
         out[robot.id] = (ax + dx / norm * reach, ay + dy / norm * reach)
     return out
 
@@ -82,6 +86,8 @@ def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
         "sensing_m": {r: t.sensing_radius_m for r, t in types.items()},
         "turn_radius_m": {r: t.turn_radius_m_min for r, t in types.items()},
         "heading0_rad": obj.pose[2],
+        "arm_max_m": {r.id: sc.arm_of(r).deflection_m_max for r in sc.robots},
+        "reach_m": {r.id: _reach(sc, r) for r in sc.robots},
         "arena": (0.0, 0.0, sc.arena.width_m, sc.arena.height_m),  # the map's extent
     }
     params.pop("object", None)

@@ -57,6 +57,7 @@ from agent.automaton.model import (
     View,
     timer,
 )
+from agent.tasks.manipulation import arm
 from agent.tasks.manipulation import failover as manip_failover
 from agent.tasks.manipulation import flows as f
 from agent.tasks.manipulation.flows import (
@@ -120,8 +121,7 @@ def _announce_docked(view: View) -> list[Outgoing]:
 def _count_docked(view: View) -> Mapping[str, Value]:
     assert view.msg is not None
     d = float(view.msg.data.get("d", math.inf))
-    lower = view.int_var("docked_lower") + (1 if view.msg.sender < view.robot else 0)
-    assign: dict[str, Value] = {"n_docked": view.int_var("n_docked") + 1, "docked_lower": lower}
+    assign: dict[str, Value] = {"n_docked": view.int_var("n_docked") + 1}
     assign.update(_better(view, view.msg.sender, d))
     return {**assign, "docked_d": _with_distance(view, view.msg.sender, d)}
 
@@ -237,19 +237,48 @@ def _return_due(view: View) -> bool:
     lead_s = view.float_var("lead_s")
     if (_explicit(view) and view.int_var("prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
         return False
+    if view.vars["reason"] == "backup" and view.int_var("prev") not in view.peers:
+        return False  # nobody to give it back to: `_backup_over_alone`
     if view.vars["reason"] == "backup":
         return lead_s >= float(f.p(view, "backup_s"))
     return view.vars["reason"] == "request" and f.obstacle_passed(view)
 
 
-def _must_resign(view: View) -> bool:
-    """Resign when the plan needs a turn tighter than the turning radius, or when the leader
-    has made no progress for ``wedge_s_max`` (pressed against something its plan did not see)."""
+def _blocked(view: View) -> bool:
+    """The plan needs a turn tighter than the turning radius, or the leader has made no
+    progress for ``wedge_s_max`` (pressed against something its plan did not see)."""
     cooldown = view.float_var("since_return_s") >= float(f.p(view, "resign_cooldown_s"))
     if not cooldown or view.vars["reason"] == "backup":
         return False
     stuck = view.float_var("wedged_s") >= float(f.p(view, "wedge_s_max"))
     return stuck or f.cannot_turn_in_time(view)
+
+
+def _must_resign(view: View) -> bool:
+    """Blocked, with a teammate heard who can back the formation up."""
+    return bool(view.peers) and _blocked(view)
+
+
+def _must_back_up_alone(view: View) -> bool:
+    """Blocked, and no teammate is left to take over: the leader backs up itself (paper §5.2's
+    manoeuvre, without the exchange)."""
+    return not view.peers and _blocked(view)
+
+
+def _backing_up(view: View) -> Mapping[str, Value]:
+    return {"reason": "backup", "lead_s": 0.0, "wedged_s": 0.0}
+
+
+def _backup_over_alone(view: View) -> bool:
+    """Backed up for ``backup_s``, with the robot that resigned to this one no longer heard
+    (or none): nobody to give the lead back to, so this robot heads for the goal itself."""
+    if view.vars["reason"] != "backup" or view.int_var("prev") in view.peers:
+        return False
+    return view.float_var("lead_s") >= float(f.p(view, "backup_s"))
+
+
+def _resume_goal(view: View) -> Mapping[str, Value]:
+    return {"reason": "goal", "since_return_s": 0.0, "wedged_s": 0.0}
 
 
 def _resigning(view: View) -> Mapping[str, Value]:
@@ -461,17 +490,17 @@ def build() -> Automaton:
     """The manipulation automaton: paper Figure 4 plus Wait (and Accept, Done)."""
     modes = [
         Mode(DOCK, f.dock_flow, doc="approach the grasp point and grasp (paper §5.1)"),
-        Mode(DOCKED, f.hold_flow, doc="holding; waiting for every teammate to dock"),
+        Mode(DOCKED, arm.hold_flow, doc="holding; waiting for every teammate to dock"),
         Mode(TRANSPORT, initial=FOLLOW, on_entry=_keep_heading,
              doc="carry the box: Lead | Follow"),
-        Mode(LEAD, f.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
+        Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
              rates={"wedged_s": f.wedge_rate}, doc="plan the path and drive; broadcast state"),
-        Mode(FOLLOW, f.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
+        Mode(FOLLOW, arm.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
              rates={"stall_s": f.stall_rate},
              doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback"),
-        Mode(ACCEPT, f.follow_flow, parent=TRANSPORT,
+        Mode(ACCEPT, arm.follow_flow, parent=TRANSPORT,
              doc="accepted an offered lead; waits for the confirm"),
-        Mode(WAIT, f.wait_flow, on_entry=_restart("wait_s"),
+        Mode(WAIT, arm.wait_flow, on_entry=_restart("wait_s"),
              doc="offered or resigned the lead; stopped (explicit) or backing (implicit)"),
         Mode(DONE, f.hold_flow, terminal=True, doc="the box is in the goal"),
     ]  # fmt: skip
@@ -514,6 +543,10 @@ def _lead_edges() -> list[Edge]:
              send=_offer_prev, emits=offer, name="return_lead"),
         Edge(LEAD, WAIT, X, priority=1, guard=_must_resign, reset=_resigning,
              send=_offer_all, emits=offer, name="resign"),
+        Edge(LEAD, LEAD, S, priority=0, guard=_must_back_up_alone, reset=_backing_up,
+             name="back_up_alone"),
+        Edge(LEAD, LEAD, S, priority=-1, guard=_backup_over_alone, reset=_resume_goal,
+             name="backup_over_alone"),
         Edge(LEAD, LEAD, S, priority=10, guard=_stale_request, receive="request",
              name="stale_request"),
         *_late_messages(LEAD, accept=(11, "decline_late"), late_pass=(12, "late_pass_lead"),
@@ -585,7 +618,7 @@ def _late_messages(mode: str, *, offer: _Late, accept: _Late, late_pass: _Late) 
 
 
 def _variables() -> list[Variable]:
-    ints = ("term", "offered", "n_offer", "n_pass", "n_docked", "docked_lower")
+    ints = ("term", "offered", "n_offer", "n_pass", "n_docked")
     return [
         *(Variable(name, 0) for name in ints),
         Variable("best", -1),

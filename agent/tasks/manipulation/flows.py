@@ -4,7 +4,9 @@ Task parameters (``view.params``), set by the composition root from the scenario
 ``team`` (ids), ``box`` (object id), ``goal`` (x_min, y_min, x_max, y_max), ``offsets``
 ({id: (dx, dy)}: each robot's place relative to the box centre once docked), ``dock_xy``
 ({id: (x, y)}), ``holonomic`` ({id: bool}), ``sensing_m`` ({id: m}), ``turn_radius_m``
-({id: m}), ``arena`` ((x_min, y_min, x_max, y_max): the map's extent), ``comm``
+({id: m}), ``arena`` ((x_min, y_min, x_max, y_max): the map's extent), ``arm_max_m`` and ``reach_m``
+({id: m}: each arm's breaking deflection, and how far outside its anchor a robot docks; read
+by `agent.tasks.manipulation.arm`), ``comm``
 ("explicit" | "implicit"), ``dock_order`` ("together" | "turn"), and the tunables in
 ``DEFAULTS``.
 
@@ -69,9 +71,12 @@ DEFAULTS: Mapping[str, Any] = {
     "return_back_s": 2.5,
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
-    "estimate_stale_s": 1.0,
-    "heading_gain": 2.0,  # a follower's news of the leader older than this: yield to the arm
+    "estimate_stale_s": 1.0,  # a follower's news of the leader older than this: yield to the arm
+    "heading_gain": 2.0,
 }
+EVIDENCE_DT_S = 0.25  # the most time one step adds to an evidence timer (`evidence`)
+ARM_SOFT = 0.75  # of the arm's breaking deflection: its reflex begins (`arm`)
+ARM_HARD = 0.95  # of the arm's breaking deflection: its reflex alone drives
 
 
 def p(view: View, name: str) -> Any:
@@ -187,16 +192,54 @@ def formation_clearance(view: View) -> float:
 def box_path(view: View) -> list[Point]:
     """The leader's plan for the box centre: waypoints to the goal around sensed obstacles."""
     box = box_seen(view)
-    start = (box.x, box.y) if box is not None else _my_box_estimate(view)
+    start = (box.x, box.y) if box is not None else box_estimate(view)
     clearance = formation_clearance(view)
     bounds = arena_bounds(view, clearance)
     return plan(start, goal_center(view), obstacle_points(view), clearance, bounds=bounds)
 
 
-def _my_box_estimate(view: View) -> Point:
+def box_estimate(view: View) -> Point:
+    """Where the box centre is, by this robot's own pose and its place in the formation."""
     x, y, _ = obs_of(view).pose
     ox, oy = offset(view, view.robot)
     return x - ox, y - oy
+
+
+def latch_dir(view: View) -> Point:
+    """The unit direction, in this robot's body frame, from its centre to its latch point.
+
+    The latch point is where the anchor was at the grasp, on the line from the robot towards
+    the box centre (docking places a robot outward of its anchor, on that line).
+    """
+    x, y, th = obs_of(view).pose
+    box = box_seen(view)
+    bx, by = (box.x, box.y) if box is not None else box_estimate(view)
+    c, s = math.cos(th), math.sin(th)
+    fx, fy = c * (bx - x) + s * (by - y), -s * (bx - x) + c * (by - y)
+    norm = math.hypot(fx, fy)
+    return (fx / norm, fy / norm) if norm > 1e-9 else (1.0, 0.0)
+
+
+def lateral_gain(view: View) -> float:
+    """A turn rate per metre of lateral deflection that relaxes the arm where it is now.
+
+    Turning moves a latch ahead of the centre (x > 0) sideways with the turn and one behind
+    against it, so the gain is arm_gain_lateral times the latch's x. This is for robots that
+    relax their arm on the spot (beside the leader, or yielding to it); a follower in tandem
+    keeps eqs. 7-8's g(x_a) as the paper has it: driving on behind the leader, it turns
+    towards the pull, and its latch follows as a trailer's hitch does. A robot at the box's
+    front with that g beside the leader turns the wrong way and jackknifes until the grasp
+    breaks (`tests/test_manipulation_regressions.py`).
+    """
+    return float(p(view, "arm_gain_lateral")) * latch_dir(view)[0]
+
+
+def arm_strain(view: View) -> float:
+    """The arm's deflection as a fraction of its breaking deflection (0 if not holding)."""
+    if not holding(view) or "arm_max_m" not in view.params:
+        return 0.0
+    arm = obs_of(view).arm
+    return math.hypot(arm[0], arm[1]) / float(view.params["arm_max_m"][view.robot])
 
 
 def grasp(view: View) -> int:
@@ -223,13 +266,14 @@ def dock_flow(view: View) -> Actuation:
 
 
 def my_turn_to_dock(view: View) -> bool:
-    """Docking together: always. In turn: once every lower id has reported docked."""
+    """Docking together: always. In turn: once every lower id has reported docked, or was
+    lost before it did and is still not heard (it will never say so)."""
     if p(view, "dock_order") != "turn":
         return True
-    lower = [r for r in p(view, "team") if r < view.robot]
-    docked_lower = view.vars["docked_lower"]
-    assert isinstance(docked_lower, int)
-    return docked_lower >= len(lower)
+    flat = view.tuple_var("docked_d")  # robot, distance, robot, distance, ...
+    docked = {int(flat[i]) for i in range(0, len(flat), 2)}
+    gone = {int(r) for r in view.tuple_var("lost")} - set(view.peers)
+    return all(r in docked or r in gone for r in p(view, "team") if r < view.robot)
 
 
 def hold_flow(view: View) -> Actuation:
@@ -244,7 +288,7 @@ def lead_flow(view: View) -> Actuation:
     path = box_path(view)
     goal = goal_center(view)
     box = box_seen(view)
-    start = (box.x, box.y) if box is not None else _my_box_estimate(view)
+    start = (box.x, box.y) if box is not None else box_estimate(view)
     wx, wy = path[0]
     dist = math.hypot(wx - start[0], wy - start[1])
     speed = float(p(view, "speed_mps"))
@@ -255,7 +299,7 @@ def lead_flow(view: View) -> Actuation:
     vx, vy = speed * (wx - start[0]) / dist, speed * (wy - start[1]) / dist
     if holonomic(view):
         return _lead_holonomic(view, start, (vx, vy))
-    return _lead_unicycle(view, (wx, wy))
+    return _lead_unicycle(view, (wx, wy), start)
 
 
 def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
@@ -277,8 +321,16 @@ def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
     return Actuation((ux, uy, keep_heading(view)), grasp(view))
 
 
-def _lead_unicycle(view: View, waypoint: Point) -> Actuation:
-    ox, oy = offset(view, view.robot)
+def _lead_unicycle(view: View, waypoint: Point, box_xy: Point) -> Actuation:
+    """Drive to where this robot is when the box centre is at the waypoint.
+
+    That place is the robot's offset from the box as it is now, not as it was docked: a
+    formation that has turned carries its robots round with it, and a leader aiming by the
+    docked offset would bring the box centre up to the formation's radius off its path, and
+    circle the goal.
+    """
+    x, y, _ = obs_of(view).pose
+    ox, oy = x - box_xy[0], y - box_xy[1]
     target = (waypoint[0] + ox, waypoint[1] + oy)
     radius = float(p(view, "turn_radius_m")[view.robot])
     u = unicycle_to(obs_of(view).pose, target, 1.0, float(p(view, "speed_mps")), radius)
@@ -377,7 +429,7 @@ def _follow_unicycle_beside(view: View, leader: State) -> Actuation:
     heading = math.atan2(dy, dx) if speed > 0.02 else lth
     if v < 0.0 and speed > 0.02:  # going backwards: point the tail, not the nose
         heading = wrap(heading + math.pi)
-    omega = 2.0 * wrap(heading - th) + float(p(view, "arm_gain_lateral")) * obs.arm[1]
+    omega = 2.0 * wrap(heading - th) + lateral_gain(view) * obs.arm[1]
     radius = float(p(view, "turn_radius_m")[view.robot])
     return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
@@ -407,7 +459,7 @@ def _yield_to_arm(view: View) -> Actuation:
         ux, uy = limit_norm(k * ax, k * ay, 1.5 * float(p(view, "speed_mps")))
         return Actuation((ux, uy, keep_heading(view)), grasp(view))
     v = k * obs.arm[0]
-    omega = float(p(view, "arm_gain_lateral")) * obs.arm[1]
+    omega = lateral_gain(view) * obs.arm[1]
     radius = float(p(view, "turn_radius_m")[view.robot])
     return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
@@ -531,8 +583,11 @@ def wedged(view: View) -> bool:
     """The robot drives but hardly moves (a leader pressed against something, or boxed in):
     speeds compared, a holonomic robot's command being a world-frame (vx, vy), a unicycle's
     a forward speed; or a unicycle turns on the spot but hardly turns (the formation holds
-    it)."""
+    it); or its arm is strained past ``ARM_SOFT`` and it hardly moves (the box holds it back,
+    and the arm's reflex, `agent.tasks.manipulation.arm`, has taken over its command)."""
     obs, u = obs_of(view), view.cmd
+    if arm_strain(view) > ARM_SOFT and math.hypot(obs.vel[0], obs.vel[1]) < 0.02:
+        return True
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
     if v_cmd > 0.05:
         return math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
@@ -540,10 +595,17 @@ def wedged(view: View) -> bool:
     return w_cmd > 0.2 and abs(obs.vel[2]) < 0.3 * w_cmd
 
 
+def evidence(view: View) -> float:
+    """The rate at which an evidence timer (wedged, stalled) counts: 1, but over a step longer
+    than ``EVIDENCE_DT_S`` (a robot that was paused, or stalled and catching up) only that much
+    time in all — it observed nothing in between, and a pause is no proof of being stuck."""
+    return 1.0 if view.dt_s <= EVIDENCE_DT_S else EVIDENCE_DT_S / view.dt_s
+
+
 def wedge_rate(view: View) -> float:
     """Rate of the leader's wedge timer: counts while wedged, drops to zero at once otherwise."""
     if view.obs is not None and wedged(view):
-        return 1.0
+        return evidence(view)
     return -view.float_var("wedged_s") / view.dt_s if view.dt_s > 0 else 0.0
 
 
@@ -566,7 +628,7 @@ def stalled(view: View) -> bool:
 def stall_rate(view: View) -> float:
     """Rate of the stall timer: counts while stalled, drops to zero at once otherwise."""
     if view.obs is not None and stalled(view):
-        return 1.0
+        return evidence(view)
     value = view.vars["stall_s"]
     assert isinstance(value, float)
     return -value / view.dt_s if view.dt_s > 0 else 0.0
