@@ -49,6 +49,7 @@ services:
       - ${SCENARIO:-scenarios/manipulation/comm-failure.toml}
       - --mode=client
       - --connect=tcp/router:7447
+      - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
 
@@ -62,6 +63,7 @@ services:
       - ${SCENARIO:-scenarios/manipulation/comm-failure.toml}
       - --mode=client
       - --connect=tcp/router:7447
+      - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
 

@@ -60,12 +60,14 @@ from __future__ import annotations
 import asyncio
 import itertools
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 from agent.engine import EngineEvent, RoleEngine, StepResult, Transition
+from agent.inbound import PEER_LOST, RobotInbound
 from agent.latency import Histogram
 from agent.liveness import Change, Liveness, lease_s
 from netem.bus import LossyBus
@@ -73,7 +75,7 @@ from netem.link import LinkCounters
 from netem.net import Netem
 from wire.body import Observation
 from wire.bus import Handler, Subscription, alive_key, cmd_key, event_key, obs_key, state_key
-from wire.messages import STR_LEN_MAX, Ack, Event, PeerMessage, Scalar, State
+from wire.messages import STR_LEN_MAX, Event, PeerMessage, Scalar, State
 from wire.team import (
     REPORT_EVENT,
     REPORT_FINAL,
@@ -84,7 +86,6 @@ from wire.team import (
     REPORT_STATE,
     REPORT_TRANSITION,
     RESEND,
-    RESULT,
     WORLD,
     WORLD_ID,
     MirrorValue,
@@ -99,7 +100,6 @@ from wire.zenoh_bus import ZenohSettings, process_bus
 
 log = logging.getLogger(__name__)
 
-PEER_LOST = "peer_lost"
 AliveHandler = Callable[[str, bool], None]
 StepHook = Callable[[Observation, StepResult], None]
 HOLD_MAX_S = 1.0
@@ -139,6 +139,7 @@ class RobotConfig:
     heartbeat_period_s: float = HEARTBEAT_PERIOD_S  # for tasks whose engine sends no states
     probe: bool = False  # stamp States with the wall clock and histogram peers' latencies
     mirror: tuple[str, ...] = ()  # engine variables to report (with the mode) when they change
+    rtf: float = 1.0  # the world's real-time factor: bounds the sim times a frame may carry
 
 
 class Reporter:
@@ -251,10 +252,10 @@ class RobotProcess:
             raise ValueError(f"robot {cfg.robot}: mirror: no engine variable {unknown[0]!r}")
         # The (mode, mirrored values) last reported; None before the first step's report.
         self._mirrored: tuple[str, tuple[MirrorValue, ...]] | None = None
+        self.inbound = RobotInbound(cfg.robot, engine.peers, cfg.rtf)
         self.counters = {
             "steps": 0,
             "obs_stale": 0,
-            "spoofed": 0,
             "from_lost": 0,
             "stalls": 0,
             "obs_skipped": 0,
@@ -268,6 +269,8 @@ class RobotProcess:
         self._world_seen = False
         self._ready_pending = False
         self._result: Event | None = None
+        self._linger: asyncio.TimerHandle | None = None
+        self._stepped_t_s = -math.inf  # sim time of the latest observation stepped
         self._subs: list[Subscription] = []
         self._seq = itertools.count(1)
         # A task without state broadcasts (state_period_s None) gets heartbeats from the shell.
@@ -365,25 +368,27 @@ class RobotProcess:
 
     def _declare_ready(self) -> None:
         if not self._done.is_set():
+            self.inbound.ready_wall_s = time.monotonic()
             self._subs.append(self.bus.declare_alive(ready_key(self.cfg.team, self.cfg.robot)))
             log.info("robot %d: ready", self.cfg.robot)
 
     # -- receiving and stepping ------------------------------------------------------------
 
     def _on_peer(self, key: str, msg: Any) -> None:
-        if type(msg) not in (State, Event, Ack) or msg.sender == self.cfg.robot:
-            return
-        if robot_of(key) != msg.sender:  # a sender may publish only under its own id
-            self.counters["spoofed"] += 1
-            return
-        self._inbox.append(msg)
+        me = self.cfg.robot
+        if getattr(msg, "sender", None) == me and robot_of(key) == me:
+            return  # our own, back from the bus
+        if self.inbound.peer(key, msg, self.lossy.now_s, time.monotonic()):
+            self._inbox.append(msg)
 
     def _on_obs(self, key: str, obs: Any) -> None:
-        if type(obs) is not Observation or obs.robot != self.cfg.robot:
+        if not self.inbound.observation(obs, time.monotonic()):
             return
-        if obs.t_s < self.lossy.now_s or self._done.is_set():
+        if obs.t_s < self.lossy.now_s or obs.t_s <= self._stepped_t_s or self._done.is_set():
             self.counters["obs_stale"] += 1
             return
+        if self._result is not None and obs.t_s > self._result.t_s:
+            self._revoke_result()
         if not self._started.is_set():
             self._started.set()
             self._cpu0_s, self._wall0_s = time.process_time(), time.monotonic()
@@ -421,7 +426,7 @@ class RobotProcess:
             self._on_step(obs, result)
 
     def _step_engine(self, obs: Observation) -> StepResult:
-        now_s = obs.t_s
+        now_s = self._stepped_t_s = obs.t_s
         self.lossy.advance(now_s)
         inbox, self._inbox = _due(self._inbox, now_s)
         for msg in inbox:
@@ -524,19 +529,27 @@ class RobotProcess:
     # -- the end -----------------------------------------------------------------------------
 
     def _on_result(self, key: str, msg: Any) -> None:
-        if type(msg) is not Event or msg.sender != WORLD_ID:
+        if not self.inbound.result(msg, time.monotonic()):
             return
-        if msg.name == RESEND and msg.dest == self.cfg.robot:
-            self.reporter.resend(msg)
-            return
-        if msg.name != RESULT:
+        if msg.name == RESEND:
+            if msg.dest == self.cfg.robot:
+                self.reporter.resend(msg)
             return
         first = self._result is None
         self._result = msg
         self._send_final(msg.t_s)
         if first and self._loop is not None:
             log.info("robot %d: run ended (%s)", self.cfg.robot, msg.data.get("end_reason"))
-            self._loop.call_later(self.cfg.linger_wall_s, self.stop)
+            self._linger = self._loop.call_later(self.cfg.linger_wall_s, self.stop)
+
+    def _revoke_result(self) -> None:
+        """A result that an observation followed was not the world's: the run goes on."""
+        log.warning("robot %d: a result came before the end; ignored", self.cfg.robot)
+        self.inbound.revoked += 1
+        self._result = None
+        if self._linger is not None:
+            self._linger.cancel()
+            self._linger = None
 
     def _send_final(self, t_s: float) -> None:
         engine = self.engine
@@ -576,8 +589,16 @@ class RobotProcess:
             "step_ms_max": round(self.step_s_max * 1e3, 3),
             "step_ms_mean": round(self.step_s_total * 1e3 / max(1, self.counters["steps"]), 3),
             "mode": engine.mode,
+            **self.inbound.counters(),
+            "decode_errors": _decode_errors(self.bus),
             "n_reports": self.reporter.sent + 1,  # this final report included
         }
+
+
+def _decode_errors(bus: TeamBus) -> int:
+    """The frames this robot's bus could not decode (0 for a bus that does not count)."""
+    stats = getattr(bus, "stats", None)
+    return int(getattr(stats, "decode_errors", 0))
 
 
 async def run_robot(

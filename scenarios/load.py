@@ -100,12 +100,17 @@ def validation_problems(error: ValidationError) -> list[str]:
     return list(dict.fromkeys(lines))
 
 
+TOO_DEEP = "(top level): nested too deeply (arrays or tables within each other)"
+
+
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as plain data (as TOML or JSON would give it)."""
     try:
         text = json.dumps(data, default=str)
     except (TypeError, ValueError) as exc:
         raise ScenarioError(source, [f"(top level): not plain data ({exc})"]) from None
+    except RecursionError:
+        raise ScenarioError(source, [TOO_DEEP]) from None
     try:
         scenario = Scenario.model_validate_json(text, strict=True)
     except ValidationError as exc:
@@ -122,6 +127,8 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, [f"TOML syntax error: {exc}"]) from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise ScenarioError(source, [TOO_DEEP]) from None
     return scenario_from_dict(data, source)
 
 

@@ -55,6 +55,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
+from wire.guard import key_id
 from wire.messages import DATA_ITEMS_MAX, STR_LEN_MAX, Scalar
 
 WORLD_ID = 0
@@ -165,9 +166,9 @@ def result_key(team: str) -> str:
 
 
 def robot_of(key: str) -> int | None:
-    """The robot id in a key like ``rc/<team>/<kind>/<id>[/...]``, or None (say, "world")."""
-    chunks = key.split("/")
-    return int(chunks[3]) if len(chunks) > 3 and chunks[3].isdigit() else None
+    """The robot id in a key like ``rc/<team>/<kind>/<id>[/...]``, or None (say, "world", or
+    anything but plain ASCII digits: ``"²".isdigit()`` is true, ``int("²")`` raises)."""
+    return key_id(key, 3)
 
 
 def usage(cpu0_s: float, wall0_s: float) -> dict[str, Scalar]:

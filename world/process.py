@@ -69,11 +69,11 @@ from wire.team import (
     WORLD_ID,
     ready_key,
     result_key,
-    robot_of,
     trace_key,
     usage,
 )
 from wire.zenoh_bus import ZenohSettings, process_bus
+from world.inbound import WorldInbound
 from world.pacing import Pacer, PaceStats
 from world.sim import WorldSim
 
@@ -138,6 +138,7 @@ class WorldOutcome:
     finals: set[int] = field(default_factory=set)
     bus: dict[str, int] = field(default_factory=dict)  # the world's ZenohBus counters
     usage: dict[str, Any] = field(default_factory=dict)  # the world's CPU and memory
+    drops: dict[str, int] = field(default_factory=dict)  # frames the world's checks dropped
 
 
 @dataclass
@@ -172,6 +173,8 @@ class WorldProcess:
         self._on_tick, self._on_report, self._on_gone = on_tick, on_report, on_gone
         self.outcome = WorldOutcome()
         self._bodies = {r: _Body() for r in cfg.robots}
+        self.inbound = WorldInbound(cfg.robots)
+        self.outcome.drops = self.inbound.drops.counts
         self._ready: set[int] = set()
         self._pending: dict[int, Command] = {}
         self._tick_s = 0.0
@@ -245,11 +248,17 @@ class WorldProcess:
         return True
 
     def _on_ready(self, key: str, alive: bool) -> None:
-        robot = robot_of(key)
-        if robot in self._bodies and alive:
+        robot = self.inbound.token(key)
+        if robot is not None and alive:
             self._ready.add(robot)
-            if self._ready >= set(self.cfg.robots):
-                self._ready_event.set()
+            self._check_ready()
+
+    def _check_ready(self) -> None:
+        # A ready token counts only beside its robot's liveliness token: a robot declares
+        # that first, so a ready token alone was not a robot's.
+        ready = {r for r in self._ready if self._bodies[r].up}
+        if ready >= set(self.cfg.robots):
+            self._ready_event.set()
 
     # -- ticks -------------------------------------------------------------------------------
 
@@ -361,11 +370,9 @@ class WorldProcess:
     # -- commands and robots -----------------------------------------------------------------
 
     def _on_cmd(self, key: str, msg: Any) -> None:
-        if type(msg) is not Command:
-            return
-        robot = _last_id(key)
-        body = self._bodies.get(msg.sender)
-        if robot != msg.sender or body is None or msg.t_s < body.answered_s:
+        body = self._bodies.get(getattr(msg, "sender", -1))
+        latest_s = -1.0 if body is None else body.answered_s
+        if not self.inbound.command(key, msg, self.world.t_s, latest_s) or body is None:
             return
         body.answered_s = msg.t_s
         self.outcome.answered_at_s[msg.sender] = msg.t_s
@@ -377,12 +384,13 @@ class WorldProcess:
             self._answered.set()
 
     def _on_alive(self, key: str, alive: bool) -> None:
-        robot = robot_of(key)
+        robot = self.inbound.token(key)
         body = None if robot is None else self._bodies.get(robot)
         if robot is None or body is None:
             return
         if alive:
             body.up = True
+            self._check_ready()
         elif body.up and not body.gone:
             body.gone = True
             self.outcome.robots_lost[robot] = "token"
@@ -411,10 +419,11 @@ class WorldProcess:
 
     # -- reports and the end -----------------------------------------------------------------
 
-    def _on_trace(self, key: str, msg: Any) -> None:
-        robot = robot_of(key)
-        if type(msg) is not Event or robot != msg.sender or robot not in self._bodies:
+    def _on_trace(self, key: str, got: Any) -> None:
+        msg = self.inbound.report(key, got, self.world.t_s)
+        if msg is None:
             return
+        robot = msg.sender
         self._reports.setdefault(robot, set()).add(msg.seq)
         if msg.name == REPORT_FINAL:
             self.outcome.finals.add(robot)
@@ -442,6 +451,9 @@ class WorldProcess:
 
     async def _finish(self) -> None:
         out = self.outcome
+        # Only finals that answer this result count: one sent earlier answered a result that
+        # was not the world's (robots take such a result back and send a final again).
+        out.finals.clear()
         log.info("world: run ended (%s) at t=%.1f s", out.end_reason, out.t_s)
         result = Event(
             WORLD_ID, 1, out.t_s, -1, RESULT, data={"end_reason": out.end_reason, "t_s": out.t_s}
@@ -486,11 +498,6 @@ class WorldProcess:
             events=events,
         )
         self.bus.publish(scene_key(self.cfg.team), scene)
-
-
-def _last_id(key: str) -> int | None:
-    tail = key.rsplit("/", 1)[-1]
-    return int(tail) if tail.isdigit() else None
 
 
 def _drops(obs: Mapping[int, Observation]) -> int:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from rolecast.cli.common import guard, load_or_exit
+from rolecast.cli.common import guard, load_or_exit, number
 from rolecast.perf.search import BENCH_SEARCH
 from rolecast.perf.world import BENCH_WORLD
 
@@ -21,7 +21,9 @@ app = typer.Typer(help="Benchmarks that print figures.", no_args_is_help=True)
 @app.command("world")
 def world(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    seconds: float = typer.Option(120.0, "--seconds", min=1.0, help="Sim seconds to time."),
+    seconds: float = typer.Option(
+        120.0, "--seconds", callback=number("--seconds", 1), help="Sim seconds to time."
+    ),
     repeat: int = typer.Option(4, "--repeat", min=1, help="Timed windows (best is reported)."),
     scenario: Path = typer.Option(BENCH_WORLD, help="The scene to run."),
     seed: int = typer.Option(1, help="Seed for placement and driving."),
@@ -45,7 +47,7 @@ def search(
     repeat: int = typer.Option(3, "--repeat", min=1, help="Identical runs (best is reported)."),
     scenario: Path = typer.Option(BENCH_SEARCH, help="The search scenario to run."),
     seed: int = typer.Option(1, help="Seed of the run."),
-    tau: float = typer.Option(0.0, help="Reallocation threshold τ."),
+    tau: float = typer.Option(0.0, callback=number("--tau", 0), help="Reallocation threshold τ."),
 ) -> None:
     """Time one paper-size search run in bench mode: world, 20 engines, bus and links.
 
@@ -65,10 +67,15 @@ def search(
 @app.command("team")
 def team(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    seconds: float = typer.Option(60.0, min=5.0, help="Wall seconds to measure."),
+    seconds: float = typer.Option(
+        60.0, callback=number("--seconds", 5), help="Wall seconds to measure."
+    ),
     scenario: Path | None = typer.Option(None, help="Scenario (default: the search scenario)."),
     floor_s: float = typer.Option(
-        20.0, "--floor-seconds", min=0.0, help="Wall seconds per floor measurement (0: none)."
+        20.0,
+        "--floor-seconds",
+        callback=number("--floor-seconds", 0),
+        help="Wall seconds per floor measurement (0: none).",
     ),
 ) -> None:
     """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency;

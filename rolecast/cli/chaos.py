@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, fail
+from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, fail, number
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -42,7 +42,9 @@ def register(app: typer.Typer) -> None:
 
 def chaos(
     runs: int | None = typer.Option(None, help="Runs in the batch (default 100)."),
-    minutes: float | None = typer.Option(None, help="Run batches for this long instead."),
+    minutes: float | None = typer.Option(
+        None, callback=number("--minutes", 0, above=True), help="Run batches for this long instead."
+    ),
     seed: int = typer.Option(1, help="Root seed: run i's scenario and faults derive from it."),
     jobs: int = typer.Option(0, help="Worker processes (0: one per core)."),
     family: str = typer.Option("all", help="manipulation | search | patrol | all (in turn)."),

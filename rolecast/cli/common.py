@@ -6,7 +6,8 @@ Command modules import this and nothing of each other.
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
 
@@ -18,6 +19,10 @@ if TYPE_CHECKING:
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 SEED_HELP = "Seed for the scenario's random placements."
+LOSS_HELP = "Message loss probability."
+TAU_HELP = "Reallocation threshold τ (search)."
+RTF_HELP = "Real-time factor: sim seconds per wall s (a robot's must be its world's)."
+DURATION_HELP = "Sim seconds after which the run ends."
 T = TypeVar("T")
 
 
@@ -32,6 +37,52 @@ def fail(message: str, code: int) -> NoReturn:
     """Print `error: message` on stderr and exit with code."""
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code)
+
+
+def number_problem(
+    value: float, low: float | None = None, high: float | None = None, *, above: bool = False
+) -> str | None:
+    """Why `value` is not a finite number in [low, high] (``above``: > low), or None."""
+    if not math.isfinite(value):
+        return f"must be a finite number, not {value:g}"
+    if low is not None and (value <= low if above else value < low):
+        return f"must be {'>' if above else '>='} {low:g}, not {value:g}"
+    if high is not None and value > high:
+        return f"must be <= {high:g}, not {value:g}"
+    return None
+
+
+def check_numbers(
+    option: str,
+    values: Iterable[float],
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    above: bool = False,
+) -> None:
+    """Exit 2 with one line naming `option` unless every value is finite and in range."""
+    for value in values:
+        problem = number_problem(value, low, high, above=above)
+        if problem is not None:
+            fail(f"{option}: {problem}", EXIT_BAD_INPUT)
+
+
+def number(
+    option: str, low: float | None = None, high: float | None = None, *, above: bool = False
+) -> Callable[[float | None], float | None]:
+    """A typer callback for a numeric option: a finite number in [low, high] (``above``: the
+    low end open), or one line naming the option and exit 2. Click's own ``min``/``max`` let
+    ``nan`` through (every comparison with it is false), and ``inf`` as a maximum-less value."""
+
+    def check(value: float | None) -> float | None:
+        if value is not None:
+            check_numbers(option, [value], low, high, above=above)
+        return value
+
+    return check
+
+
+DURATION = number("--duration", 0, above=True)
 
 
 def load_or_exit(path: Path, seed: int) -> Scenario:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from rolecast.cli.common import LOSS_HELP, Comm, number
 from rolecast.experiments.plots import timeline_plot
 from scenarios import ScenarioError, load_scenario
 
@@ -16,8 +17,8 @@ app = typer.Typer(help="Figures of single runs.", no_args_is_help=True)
 def timeline(
     scenario: Path = typer.Argument(..., help="Scenario file."),
     seed: int = typer.Option(1, help="Root seed of the run."),
-    loss: float = typer.Option(0.0, min=0.0, max=1.0, help="Message loss probability."),
-    comm: str | None = typer.Option(None, help="explicit or implicit."),
+    loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     out: Path = typer.Option(Path("out/timeline.png"), help="PNG to write."),
 ) -> None:
     """Run SCENARIO in bench mode and plot each robot's linear velocity and role over time."""
@@ -29,7 +30,7 @@ def timeline(
         for problem in exc.problems:
             typer.echo(f"{exc.source}: {problem}", err=True)
         raise typer.Exit(2) from None
-    result = run(sc, RunOptions(seed=seed, loss_p=loss, comm=comm))
+    result = run(sc, RunOptions(seed=seed, loss_p=loss, comm=None if comm is None else comm.value))
     s = result.summary
     title = f"{scenario.stem}: {s['comm']}, loss {loss:g}, seed {seed}, {s['sim_time_s']:.1f} s"
     typer.echo(f"plot: {timeline_plot(result.velocities, out, title)}")

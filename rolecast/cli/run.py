@@ -9,7 +9,15 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, Comm, print_trace
+from rolecast.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    LOSS_HELP,
+    TAU_HELP,
+    Comm,
+    number,
+    print_trace,
+)
 from scenarios import ScenarioError, load_scenario
 
 if TYPE_CHECKING:
@@ -26,11 +34,13 @@ def register(app: typer.Typer) -> None:
 def run(
     scenario: str = typer.Argument(..., help="A scenario file, or the example 'relay'."),
     seed: int = typer.Option(1, help="Root seed of the run."),
-    loss: float = typer.Option(0.0, min=0.0, max=1.0, help="Message loss probability."),
+    loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
-    tau: float | None = typer.Option(None, help="Reallocation threshold τ (search)."),
+    tau: float | None = typer.Option(None, callback=number("--tau", 0), help=TAU_HELP),
     robots: int = typer.Option(4, min=2, max=64, help="Team size (relay only)."),
-    loss_until: float | None = typer.Option(None, help="Sim time at which faults stop."),
+    loss_until: float | None = typer.Option(
+        None, callback=number("--loss-until", 0), help="Sim time at which faults stop."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     record: Path | None = typer.Option(None, help="Write a rerun recording (.rrd) here."),
     view: bool = typer.Option(False, "--view", help="Show the run in a spawned rerun viewer."),

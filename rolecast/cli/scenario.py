@@ -14,7 +14,7 @@ import typer
 from rolecast.cli.common import EXIT_BAD_INPUT, SEED_HELP, fail, load_or_exit
 
 if TYPE_CHECKING:
-    pass
+    from scenarios import Scenario
 
 app = typer.Typer(help="Validate, print and generate scenario files.", no_args_is_help=True)
 
@@ -26,8 +26,23 @@ def check(
 ) -> None:
     """Validate FILE; exit 2 listing every problem if it is bad."""
     sc = load_or_exit(file, seed)
+    _check_task(file, sc)
     counts = f"{len(sc.robots)} robots, {len(sc.objects)} objects, {len(sc.obstacles)} obstacles"
     typer.echo(f"{file}: ok ({counts})")
+
+
+def _check_task(file: Path, sc: Scenario) -> None:
+    """Exit 2 with one line if the task's binding rejects the scenario (its ``task.params``)."""
+    from rolecast.tasks.base import RunOptions
+    from rolecast.tasks.registry import binding_for
+
+    if sc.task is None:  # a bare scene (the world benchmark's): no task to check
+        return
+    try:
+        binding_for(sc).specs(sc, RunOptions())
+    except ValueError as exc:
+        typer.echo(f"{file}: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
 
 
 @app.command("show")

@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from rolecast.cli.common import EXIT_BAD_INPUT
+from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail
 from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
 from rolecast.experiments.sweep import (
     DaskExecutor,
@@ -36,15 +36,22 @@ def _executor(jobs: int, scheduler: str | None) -> Executor:
     return LocalPool(jobs or (os.cpu_count() or 1))
 
 
-def _check(path: Path, values: str) -> list[float]:
+def _check(
+    path: Path, option: str, values: str, low: float, high: float | None = None
+) -> list[float]:
+    """The values of a START:STOP:STEP or a,b,c option, each in [low, high]; exit 2 (one line
+    naming the option) on a bad one or a bad scenario."""
     try:
         load_scenario(path)
-        return parse_range(values)
+        parsed = parse_range(values)
     except ScenarioError as exc:
         for problem in exc.problems:
             typer.echo(f"{exc.source}: {problem}", err=True)
     except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        fail(f"{option}: {exc}", EXIT_BAD_INPUT)
+    else:
+        check_numbers(option, parsed, low, high)
+        return parsed
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
@@ -73,7 +80,7 @@ def loss(
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
-    values = _check(scenario, rates)
+    values = _check(scenario, "--rates", rates, 0.0, 1.0)
     todo = [
         Job(
             (("comm", comm), ("loss", f"{rate:g}"), ("seed", str(seed))),
@@ -137,7 +144,7 @@ def tau(
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:
     """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
-    values = _check(scenario, taus)
+    values = _check(scenario, "--taus", taus, 0.0)
     todo = [
         Job((("tau", f"{t:g}"), ("seed", str(seed))), str(scenario), seed, tau=t)
         for t in values

@@ -16,7 +16,19 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, Comm, fail, guard, print_trace
+from rolecast.cli.common import (
+    DURATION,
+    DURATION_HELP,
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    LOSS_HELP,
+    RTF_HELP,
+    Comm,
+    fail,
+    guard,
+    number,
+    print_trace,
+)
 
 if TYPE_CHECKING:
     from rolecast.team.compose import Cut
@@ -80,15 +92,22 @@ def robot(
     connect: list[str] = typer.Option([WORLD_LISTEN], help=CONNECT_HELP),
     listen: list[str] = typer.Option(["tcp/127.0.0.1:0"], help=LISTEN_HELP),
     mode: str = typer.Option("peer", help=MODE_HELP),
-    loss: float = typer.Option(0.0, min=0.0, max=1.0, help="Robot-to-robot loss probability."),
+    rtf: float = typer.Option(1.0, callback=number("--rtf", 0.01), help=RTF_HELP),
+    loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
     seed: int = typer.Option(1, help="Root seed of the run (the same for every process)."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     expect: str | None = typer.Option(None, help="Peers to wait for, e.g. 1,2 (default all)."),
     heartbeat_deadline: float | None = typer.Option(
-        None, help="Sim seconds without a peer's state before it is lost (default from loss)."
+        None,
+        callback=number("--heartbeat-deadline", 0, above=True),
+        help="Sim seconds without a peer's state before it is lost (default from loss).",
     ),
     probe: bool = typer.Option(False, help="Time robot-to-robot latency (stamps states)."),
-    start_timeout: float = typer.Option(60.0, help="Wall seconds to wait for the world."),
+    start_timeout: float = typer.Option(
+        60.0,
+        callback=number("--start-timeout", 0, above=True),
+        help="Wall seconds to wait for the world.",
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress, not only faults."),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
@@ -109,7 +128,7 @@ def robot(
         lambda: team_compose.robot(
             scenario, robot_id, opts, settings, expect=_ids(expect, "--expect"),
             deadline_s=heartbeat_deadline, probe=probe, start_timeout_s=start_timeout,
-            record=record, recording_id=recording_id, cuts=cuts,
+            record=record, recording_id=recording_id, cuts=cuts, rtf=rtf,
         )
     )  # fmt: skip
     raise typer.Exit(code)
@@ -117,19 +136,25 @@ def robot(
 
 def world(
     scenario: Path = typer.Argument(..., help="The scenario file."),
-    rtf: float = typer.Option(1.0, min=0.01, help="Real-time factor: sim seconds per wall s."),
+    rtf: float = typer.Option(1.0, callback=number("--rtf", 0.01), help=RTF_HELP),
     listen: list[str] = typer.Option([WORLD_LISTEN], help=LISTEN_HELP),
     connect: list[str] = typer.Option([], help=CONNECT_HELP),
     mode: str = typer.Option("peer", help=MODE_HELP),
-    loss: float = typer.Option(0.0, min=0.0, max=1.0, help="The robots' loss (for the summary)."),
+    loss: float = typer.Option(
+        0.0, callback=number("--loss", 0, 1), help="The robots' loss (for the summary)."
+    ),
     seed: int = typer.Option(1, help="Root seed of the run (the same for every process)."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     robots: str | None = typer.Option(None, help="Robots to wait for, e.g. 1,2 (default all)."),
-    duration: float | None = typer.Option(None, help="Sim seconds after which the run ends."),
+    duration: float | None = typer.Option(None, callback=DURATION, help=DURATION_HELP),
     summary: Path | None = typer.Option(None, help="Also write the JSON summary to this file."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
     quiet: bool = typer.Option(False, help="Print no summary (use with --summary)."),
-    start_timeout: float = typer.Option(60.0, help="Wall seconds to wait for the robots."),
+    start_timeout: float = typer.Option(
+        60.0,
+        callback=number("--start-timeout", 0, above=True),
+        help="Wall seconds to wait for the robots.",
+    ),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
 ) -> None:
@@ -176,13 +201,17 @@ def router(
 def team_up(
     scenario: Path = typer.Argument(..., help="The scenario file."),
     robots: int | None = typer.Option(None, min=1, help="Start only the first N robots."),
-    rtf: float = typer.Option(1.0, min=0.01, help="Real-time factor of the world."),
-    loss: float = typer.Option(0.0, min=0.0, max=1.0, help="Robot-to-robot loss probability."),
+    rtf: float = typer.Option(
+        1.0, callback=number("--rtf", 0.01), help="Real-time factor of the world."
+    ),
+    loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
     seed: int = typer.Option(1, help="Root seed of the run."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     use_router: bool = typer.Option(False, "--router", help="Route through a Zenoh router."),
-    duration: float | None = typer.Option(None, help="Sim seconds after which the run ends."),
-    timeout: float | None = typer.Option(None, help="Wall seconds before giving up."),
+    duration: float | None = typer.Option(None, callback=DURATION, help=DURATION_HELP),
+    timeout: float | None = typer.Option(
+        None, callback=number("--timeout", 0, above=True), help="Wall seconds before giving up."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
     record: Path | None = typer.Option(
         None, help="Write one rerun recording (.rrd) of the run, merged from every process."

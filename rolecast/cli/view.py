@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, Comm
+from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, LOSS_HELP, TAU_HELP, Comm, number
 from scenarios import ScenarioError, load_scenario
 
 if TYPE_CHECKING:
@@ -70,9 +70,9 @@ def view(path: Path = typer.Argument(..., help="A recording (.rrd) to open.")) -
 def replay(
     scenario: Path = typer.Argument(..., help="The scenario file of the run."),
     seed: int | None = typer.Option(None, help="Root seed (default: the --from run's, else 1)."),
-    loss: float | None = typer.Option(None, min=0.0, max=1.0, help="Message loss probability."),
+    loss: float | None = typer.Option(None, callback=number("--loss", 0, 1), help=LOSS_HELP),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
-    tau: float | None = typer.Option(None, help="Reallocation threshold τ (search)."),
+    tau: float | None = typer.Option(None, callback=number("--tau", 0), help=TAU_HELP),
     trace_hash: str | None = typer.Option(None, help="The trace hash the run must give."),
     from_run: Path | None = typer.Option(
         None, "--from", help="A run's JSON summary (rolecast run --json) to compare with."

@@ -11,6 +11,7 @@ will do (e.g. one backed by a Dask cluster, see ``DaskExecutor``).
 from __future__ import annotations
 
 import csv
+import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -24,13 +25,21 @@ J = TypeVar("J")  # a job: any picklable item a worker can run
 def parse_range(text: str) -> list[float]:
     """'0:0.9:0.1' -> [0.0, 0.1, ..., 0.9]; '0.1,0.5' -> [0.1, 0.5]; ValueError otherwise."""
     if ":" not in text:
-        return [float(x) for x in text.split(",") if x.strip()]
+        values = [float(x) for x in text.split(",") if x.strip()]
+        _finite(text, values)
+        return values
     parts = [float(x) for x in text.split(":")]
+    _finite(text, parts)
     if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
         raise ValueError(f"{text!r}: expected START:STOP:STEP with STEP > 0 and STOP >= START")
     start, stop, step = parts
     count = round((stop - start) / step) + 1
     return [round(start + i * step, 10) for i in range(count)]
+
+
+def _finite(text: str, values: list[float]) -> None:
+    if not values or not all(math.isfinite(x) for x in values):
+        raise ValueError(f"{text!r}: expected finite numbers")
 
 
 @dataclass(frozen=True)

@@ -60,9 +60,36 @@ def dock_points(sc: Scenario, obj: CarriedObject) -> dict[int, Point]:
     return out
 
 
+# The task's parameters a scenario may set: the named choices, the object, the tunables.
+CHOICES: Mapping[str, tuple[str, ...]] = {
+    "comm": ("explicit", "implicit"),
+    "dock_order": ("together", "turn"),
+    "start": ("dock", "transport"),
+}
+
+
+def check_params(params: Mapping[str, Any]) -> None:
+    """ValueError naming the first ``task.params`` entry the task does not know or take."""
+    for name, value in params.items():
+        where = f"task.params.{name}"
+        if name in CHOICES:
+            if value not in CHOICES[name]:
+                raise ValueError(
+                    f"{where}: must be one of {', '.join(CHOICES[name])}, not {value!r}"
+                )
+        elif name == "object":
+            if type(value) is not int:
+                raise ValueError(f"{where}: must be an object id, not {value!r}")
+        elif name not in flows.DEFAULTS:
+            raise ValueError(f"{where}: unknown parameter of the manipulation task")
+        elif type(value) not in (int, float) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{where}: must be a finite number >= 0, not {value!r}")
+
+
 def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
     """The parameters every robot's manipulation engine gets (the same for all)."""
     given = dict(sc.task.params) if sc.task is not None else {}
+    check_params(given)
     given.update({k: v for k, v in overrides.items() if v is not None})
     obj = _box(sc, given)
     docks = dock_points(sc, obj)

@@ -4,6 +4,7 @@ recordings."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -16,6 +17,10 @@ from wire.body import Observation
 from world.sim import WorldSim
 
 
+def _number_ok(value: object) -> bool:
+    return type(value) in (int, float) and math.isfinite(value) and value >= 0  # type: ignore[arg-type, operator]
+
+
 def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
     """The parameters every robot's patrol engine gets: the defaults, the scenario's
     ``task.params``, the command line's; ValueError names a bad one."""
@@ -26,8 +31,8 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
     for name, value in given.items():
         if name not in patrol.DEFAULTS and name != "waypoints_m":
             raise ValueError(f"task.params.{name}: unknown parameter of the patrol task")
-        if name != "waypoints_m" and (type(value) not in (int, float) or value < 0):
-            raise ValueError(f"task.params.{name}: must be a number >= 0, not {value!r}")
+        if name != "waypoints_m" and not _number_ok(value):
+            raise ValueError(f"task.params.{name}: must be a finite number >= 0, not {value!r}")
     loop = _loop(given.get("waypoints_m"), sc.arena.width_m, sc.arena.height_m)
     if len(sc.robots) < 2:
         raise ValueError("robots: the patrol task needs at least two robots")

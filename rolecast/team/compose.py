@@ -152,6 +152,7 @@ def robot(
     record: Path | None = None,
     recording_id: str | None = None,
     cuts: tuple[Cut, ...] = (),
+    rtf: float = 1.0,
 ) -> int:
     """Run one robot process to the end (recording its part in `record`); its exit code.
 
@@ -174,6 +175,7 @@ def robot(
         start_timeout_wall_s=start_timeout_s,
         probe=probe,
         mirror=binding.mirrored,  # what the world's replica of this engine must see
+        rtf=rtf,
     )
     net = robot_netem(opts.loss_p, cuts)
     launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())

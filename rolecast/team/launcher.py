@@ -281,7 +281,8 @@ class Team:
         expect = ["--expect", ",".join(map(str, self.ids))]
         expect += [arg for cut in o.cuts for arg in ("--cut", cut.arg())]
         for robot in self.ids:
-            argv = ["robot", "--id", str(robot), str(o.scenario), *common, *expect]
+            argv = ["robot", "--id", str(robot), str(o.scenario), "--rtf", str(o.rtf)]
+            argv += [*common, *expect]
             argv += [*robot_net(), "--probe"] if o.probe else robot_net()
             argv += [] if rec is None else _record_args(rec, rec.robot_part(robot))
             self.robots[robot] = self.supervisor.spawn(
