@@ -16,7 +16,8 @@ a monotonic wall clock the shell reads and passes in.
   end, so that result was not the world's.
 
 The horizon is the latest sim time the world can have reached: rtf × the wall time since
-this robot said it was ready, plus a margin (``wire.guard.horizon_s``).
+this robot said it was ready, plus a margin (``wire.guard.horizon_s``); a robot not told its
+world's rtf (``rolecast robot`` without ``--rtf``) assumes the most any team runs at.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ PEER_LOST = "peer_lost"  # the event the shell injects when a peer is lost; neve
 class RobotInbound:
     """The receive checks of robot `robot` of `team`, in a world paced at `rtf`."""
 
-    def __init__(self, robot: int, team: Iterable[int], rtf: float) -> None:
+    def __init__(self, robot: int, team: Iterable[int], rtf: float | None) -> None:
         self.robot = robot
         self.team = frozenset(team) | {robot}
         self.rtf = rtf

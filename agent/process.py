@@ -139,7 +139,7 @@ class RobotConfig:
     heartbeat_period_s: float = HEARTBEAT_PERIOD_S  # for tasks whose engine sends no states
     probe: bool = False  # stamp States with the wall clock and histogram peers' latencies
     mirror: tuple[str, ...] = ()  # engine variables to report (with the mode) when they change
-    rtf: float = 1.0  # the world's real-time factor: bounds the sim times a frame may carry
+    rtf: float | None = None  # the world's real-time factor, if known: bounds frames' sim times
 
 
 class Reporter:

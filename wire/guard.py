@@ -70,6 +70,10 @@ SEQ_SLACK = 10_000
 # since then). The margin covers clock-rate differences between hosts and the world's start.
 HORIZON_RATE_MARGIN = 1.05
 HORIZON_SLACK_S = 2.0
+# A robot not told its world's rtf bounds it by this: a world waits for every robot's command
+# each sensing tick (a round trip of a millisecond or more per 0.1-0.2 s of sim time), so no
+# team runs near it; a frame stamped 10^6 s is still dropped for the first 1,000 s of wall time.
+RTF_MAX = 1000.0
 
 
 def plain_id(chunk: str) -> int | None:
@@ -86,10 +90,10 @@ def key_id(key: str, index: int) -> int | None:
     return plain_id(chunks[index]) if len(chunks) > index else None
 
 
-def horizon_s(rtf: float, wall_since_ready_s: float) -> float:
+def horizon_s(rtf: float | None, wall_since_ready_s: float) -> float:
     """The latest sim time the world can have reached `wall_since_ready_s` after this robot
-    was ready, for a world paced at `rtf`."""
-    return rtf * HORIZON_RATE_MARGIN * max(0.0, wall_since_ready_s) + HORIZON_SLACK_S
+    was ready, for a world paced at `rtf` (None: not known, at most ``RTF_MAX``)."""
+    return (rtf or RTF_MAX) * HORIZON_RATE_MARGIN * max(0.0, wall_since_ready_s) + HORIZON_SLACK_S
 
 
 class Drops:

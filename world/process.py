@@ -138,7 +138,7 @@ class WorldOutcome:
     finals: set[int] = field(default_factory=set)
     bus: dict[str, int] = field(default_factory=dict)  # the world's ZenohBus counters
     usage: dict[str, Any] = field(default_factory=dict)  # the world's CPU and memory
-    drops: dict[str, int] = field(default_factory=dict)  # frames the world's checks dropped
+    receive_drops: dict[str, int] = field(default_factory=dict)  # frames its checks dropped
 
 
 @dataclass
@@ -174,7 +174,7 @@ class WorldProcess:
         self.outcome = WorldOutcome()
         self._bodies = {r: _Body() for r in cfg.robots}
         self.inbound = WorldInbound(cfg.robots)
-        self.outcome.drops = self.inbound.drops.counts
+        self.outcome.receive_drops = self.inbound.drops.counts
         self._ready: set[int] = set()
         self._pending: dict[int, Command] = {}
         self._tick_s = 0.0

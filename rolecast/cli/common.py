@@ -21,7 +21,7 @@ EXIT_BAD_INPUT = 2
 SEED_HELP = "Seed for the scenario's random placements."
 LOSS_HELP = "Message loss probability."
 TAU_HELP = "Reallocation threshold τ (search)."
-RTF_HELP = "Real-time factor: sim seconds per wall s (a robot's must be its world's)."
+RTF_HELP = "Real-time factor: sim seconds per wall s."
 DURATION_HELP = "Sim seconds after which the run ends."
 T = TypeVar("T")
 

@@ -34,12 +34,13 @@ def check(
 def _check_task(file: Path, sc: Scenario) -> None:
     """Exit 2 with one line if the task's binding rejects the scenario (its ``task.params``)."""
     from rolecast.tasks.base import RunOptions
-    from rolecast.tasks.registry import binding_for
+    from rolecast.tasks.registry import TASKS
 
-    if sc.task is None:  # a bare scene (the world benchmark's): no task to check
+    binding = TASKS.get(sc.task.kind) if sc.task is not None else None
+    if binding is None:  # a scene for the world alone (kind "none", say): no task to check
         return
     try:
-        binding_for(sc).specs(sc, RunOptions())
+        binding.specs(sc, RunOptions())
     except ValueError as exc:
         typer.echo(f"{file}: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None

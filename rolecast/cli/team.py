@@ -92,7 +92,11 @@ def robot(
     connect: list[str] = typer.Option([WORLD_LISTEN], help=CONNECT_HELP),
     listen: list[str] = typer.Option(["tcp/127.0.0.1:0"], help=LISTEN_HELP),
     mode: str = typer.Option("peer", help=MODE_HELP),
-    rtf: float = typer.Option(1.0, callback=number("--rtf", 0.01), help=RTF_HELP),
+    rtf: float | None = typer.Option(
+        None,
+        callback=number("--rtf", 0.01),
+        help="The world's real-time factor (bounds sim times).",
+    ),
     loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
     seed: int = typer.Option(1, help="Root seed of the run (the same for every process)."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),

@@ -4,7 +4,6 @@ recordings."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -17,8 +16,8 @@ from wire.body import Observation
 from world.sim import WorldSim
 
 
-def _number_ok(value: object) -> bool:
-    return type(value) in (int, float) and math.isfinite(value) and value >= 0  # type: ignore[arg-type, operator]
+def _finite_at_least_0(value: Any) -> bool:
+    return type(value) in (int, float) and 0 <= value < float("inf")  # nan compares false
 
 
 def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
@@ -31,7 +30,7 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
     for name, value in given.items():
         if name not in patrol.DEFAULTS and name != "waypoints_m":
             raise ValueError(f"task.params.{name}: unknown parameter of the patrol task")
-        if name != "waypoints_m" and not _number_ok(value):
+        if name != "waypoints_m" and not _finite_at_least_0(value):
             raise ValueError(f"task.params.{name}: must be a finite number >= 0, not {value!r}")
     loop = _loop(given.get("waypoints_m"), sc.arena.width_m, sc.arena.height_m)
     if len(sc.robots) < 2:

@@ -152,7 +152,7 @@ def robot(
     record: Path | None = None,
     recording_id: str | None = None,
     cuts: tuple[Cut, ...] = (),
-    rtf: float = 1.0,
+    rtf: float | None = None,
 ) -> int:
     """Run one robot process to the end (recording its part in `record`); its exit code.
 

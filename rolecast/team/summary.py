@@ -37,6 +37,7 @@ from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.process import HEARTBEAT_PERIOD_S
 from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
+from wire.guard import drops_from
 from wire.messages import Event
 from wire.team import (
     REPORT_EVENT,
@@ -71,7 +72,9 @@ class Collector:
 
     def add(self, key: str, event: Event) -> None:
         """Keep one report (the world's ``on_report`` hook); mirror a newer task state."""
-        self.reports.setdefault(event.sender, {})[event.seq] = event
+        # The first report of a number wins: a resent one is the same report, and a later
+        # one under a number already taken is not the robot's.
+        self.reports.setdefault(event.sender, {}).setdefault(event.seq, event)
         if event.name == REPORT_STATE:
             self._mirror(event)
 
@@ -211,6 +214,22 @@ def _processes(
     return rows
 
 
+def _drops(out: WorldOutcome, collector: Collector, robots: list[int]) -> dict[str, Any]:
+    """Frames each process dropped on receive, by kind (``wire.guard``), with the frames its
+    bus could not decode; a robot's also count the results it took back."""
+    rows: dict[str, dict[str, int]] = {
+        "world": {**out.receive_drops, "decode_errors": int(out.bus.get("decode_errors", 0))}
+    }
+    for r in robots:
+        final = collector.final(r)
+        row = drops_from(final.items())
+        for name in ("decode_errors", "results_revoked"):
+            row[name] = int(final.get(name, 0))
+        rows[str(r)] = row
+    total = sum(n for row in rows.values() for n in row.values())
+    return {"total": total, **rows}
+
+
 def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str, Any]:
     robots = list(cfg.robots)
     net = {
@@ -236,6 +255,7 @@ def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str
         "reports_missing": {str(r): collector.missing(r) for r in robots if collector.missing(r)},
         "report_gaps": {str(r): collector.gaps(r)[:10] for r in robots if collector.gaps(r)},
         "world_bus": out.bus,
+        "receive_drops": _drops(out, collector, robots),
         "processes": _processes(out, collector, robots),
         "net": net,
         "step_ms_max": {str(r): collector.final(r).get("step_ms_max") for r in robots},
