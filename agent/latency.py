@@ -72,7 +72,7 @@ class Histogram:
         hist = cls()
         for key, count in data.items():
             index = key[1:]
-            valid = key.startswith("b") and index.isdigit() and int(index) < BUCKETS
+            valid = key[:1] == "b" and index.isascii() and index.isdigit() and int(index) < BUCKETS
             if valid and type(count) is int and count > 0:
                 hist.counts[int(index)] += count
         return hist

@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 
 from agent.inbound import PEER_LOST, RobotInbound
+from agent.latency import Histogram
+from rolecast.team.summary import Collector
 from wire.body import Command, Observation
 from wire.bus import cmd_key, event_key, state_key
 from wire.guard import (
@@ -25,11 +27,20 @@ from wire.guard import (
     plain_id,
 )
 from wire.messages import SEQ_MAX, Ack, Event, State
-from wire.team import REPORT_FINAL, REPORT_TRANSITION, RESULT, WORLD_ID, robot_of, trace_key
+from wire.team import (
+    REPORT_FINAL,
+    REPORT_SENT_BY_NAME,
+    REPORT_TRANSITION,
+    RESULT,
+    WORLD_ID,
+    robot_of,
+    trace_key,
+)
 from world.inbound import REPORT_AHEAD_MAX, WorldInbound
 
 TEAM = "t"
 POSE = (0.0, 0.0, 0.0)
+TRANSITION = {"source": "Follow", "target": "Lead", "kind": "exchange", "reason": "confirm"}
 
 
 def state(sender: int, seq: int, t_s: float = 1.0) -> State:
@@ -190,3 +201,33 @@ def test_the_world_ignores_tokens_of_bad_keys_and_strangers() -> None:
     assert inbound.token(f"rc/{TEAM}/ready/²") is None
     assert inbound.token(f"rc/{TEAM}/ready/5") is None
     assert inbound.drops.counts[BAD_KEY] == 1 and inbound.drops.counts[SPOOFED] == 1
+
+
+# -- the summary's collector -----------------------------------------------------------------
+
+
+def test_the_collector_drops_reports_it_could_not_read_and_keeps_the_first_of_a_number() -> None:
+    collector = Collector()
+    real = Event(1, 1, 2.0, 0, REPORT_TRANSITION, data=TRANSITION)
+    collector.add("k", real)
+    collector.add("k", Event(1, 1, 3.0, 0, REPORT_TRANSITION, data={**TRANSITION, "target": "X"}))
+    unreadable = [
+        Event(1, 2, 2.0, 0, REPORT_TRANSITION, data={**TRANSITION, "kind": "teleport"}),
+        Event(1, 3, 2.0, 0, REPORT_TRANSITION, data={"source": "Follow"}),
+        Event(1, 4, 2.0, 0, REPORT_FINAL, data={"n_reports": "many"}),
+        Event(1, 5, 2.0, 0, REPORT_FINAL, data={"n_reports": 5, "sent": "x"}),
+        Event(1, 6, 2.0, 0, REPORT_SENT_BY_NAME, data={"offer": 1.5}),
+    ]
+    for event in unreadable:
+        collector.add("k", event)
+    assert collector.malformed == len(unreadable)
+    assert collector.reports[1] == {1: real}  # a later report under a taken number is ignored
+    assert [t.target for t in collector.trace({1: "Follow"}).transitions] == ["Lead"]
+    final = Event(1, 7, 2.0, 0, REPORT_FINAL, data={"n_reports": 7, "sent": 3, "mode": "Lead"})
+    collector.add("k", final)
+    assert collector.final(1)["sent"] == 3 and collector.missing(1) == 5
+
+
+def test_a_latency_histogram_ignores_buckets_named_with_unicode_digits() -> None:
+    hist = Histogram.from_data({"b²": 5, "b3": 2, "b٣": 1})
+    assert hist.total == 2

@@ -69,9 +69,17 @@ class Collector:
         self.state_seq: dict[int, int] = {}  # robot -> number of the state report applied
         self.state_applied: dict[int, int] = {}  # robot -> state reports applied
         self.state_rejected = 0
+        self.malformed = 0  # reports dropped as unreadable
 
     def add(self, key: str, event: Event) -> None:
-        """Keep one report (the world's ``on_report`` hook); mirror a newer task state."""
+        """Keep one report (the world's ``on_report`` hook); mirror a newer task state.
+
+        A report whose data the summary could not read (a transition of an unknown kind, a
+        counter that is not a number) is counted in ``malformed`` and not kept: it was not a
+        robot's, and building the summary must not fail on it."""
+        if not well_formed(event):
+            self.malformed += 1
+            return
         # The first report of a number wins: a resent one is the same report, and a later
         # one under a number already taken is not the robot's.
         self.reports.setdefault(event.sender, {}).setdefault(event.seq, event)
@@ -168,6 +176,27 @@ class Collector:
         return hist
 
 
+EDGE_KINDS = frozenset(k.value for k in EdgeKind)
+_TEXT_FIELDS = {
+    REPORT_TRANSITION: ("source", "target", "kind", "reason"),
+    REPORT_EVENT: ("kind", "detail"),
+}
+
+
+def well_formed(e: Event) -> bool:
+    """True if the summary can read the report's data (see ``Collector.add``)."""
+    d = e.data
+    if e.name in _TEXT_FIELDS:
+        texts = all(type(d.get(k)) is str for k in _TEXT_FIELDS[e.name])
+        return texts and (e.name != REPORT_TRANSITION or d["kind"] in EDGE_KINDS)
+    if e.name == REPORT_FINAL:
+        numbers = all(isinstance(v, int | float) for k, v in d.items() if k != "mode")
+        return numbers and type(d.get("n_reports")) is int
+    if e.name == REPORT_SENT_BY_NAME:
+        return all(type(v) is int for v in d.values())
+    return True
+
+
 def _transition(e: Event) -> Transition:
     d = e.data
     kind = EdgeKind(str(d["kind"]))
@@ -226,6 +255,7 @@ def _drops(out: WorldOutcome, collector: Collector, robots: list[int]) -> dict[s
         for name in ("decode_errors", "results_revoked"):
             row[name] = int(final.get(name, 0))
         rows[str(r)] = row
+    rows["world"]["malformed"] = collector.malformed
     total = sum(n for row in rows.values() for n in row.values())
     return {"total": total, **rows}
 
