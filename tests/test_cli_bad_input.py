@@ -42,6 +42,11 @@ OPTIONS = [
     (["plot", "timeline", COMM, "--loss", "-0.1"], "--loss"),
     (["bench", "world", "--seconds", "inf"], "--seconds"),
     (["bench", "search", "--tau", "nan"], "--tau"),
+    (["run", "relay", "--robots", "1"], "--robots"),
+    (["sweep", "loss", COMM, "--runs", "0"], "--runs"),
+    (["team", "up", COMM, "--robots", "0"], "--robots"),
+    (["team", "up", COMM, "--robot-nice", "20"], "--robot-nice"),
+    (["bench", "world", "--repeat", "0"], "--repeat"),
 ]
 
 

@@ -24,7 +24,9 @@ def world(
     seconds: float = typer.Option(
         120.0, "--seconds", callback=number("--seconds", 1), help="Sim seconds to time."
     ),
-    repeat: int = typer.Option(4, "--repeat", min=1, help="Timed windows (best is reported)."),
+    repeat: int = typer.Option(
+        4, "--repeat", callback=number("--repeat", 1), help="Timed windows (best is reported)."
+    ),
     scenario: Path = typer.Option(BENCH_WORLD, help="The scene to run."),
     seed: int = typer.Option(1, help="Seed for placement and driving."),
 ) -> None:
@@ -44,7 +46,9 @@ def world(
 @app.command("search")
 def search(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    repeat: int = typer.Option(3, "--repeat", min=1, help="Identical runs (best is reported)."),
+    repeat: int = typer.Option(
+        3, "--repeat", callback=number("--repeat", 1), help="Identical runs (best is reported)."
+    ),
     scenario: Path = typer.Option(BENCH_SEARCH, help="The search scenario to run."),
     seed: int = typer.Option(1, help="Seed of the run."),
     tau: float = typer.Option(0.0, callback=number("--tau", 0), help="Reallocation threshold τ."),

@@ -67,14 +67,17 @@ def check_numbers(
             fail(f"{option}: {problem}", EXIT_BAD_INPUT)
 
 
+N = TypeVar("N", int, float)
+
+
 def number(
     option: str, low: float | None = None, high: float | None = None, *, above: bool = False
-) -> Callable[[float | None], float | None]:
+) -> Callable[[N | None], N | None]:
     """A typer callback for a numeric option: a finite number in [low, high] (``above``: the
     low end open), or one line naming the option and exit 2. Click's own ``min``/``max`` let
     ``nan`` through (every comparison with it is false), and ``inf`` as a maximum-less value."""
 
-    def check(value: float | None) -> float | None:
+    def check(value: N | None) -> N | None:
         if value is not None:
             check_numbers(option, [value], low, high, above=above)
         return value

@@ -37,7 +37,9 @@ def run(
     loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     tau: float | None = typer.Option(None, callback=number("--tau", 0), help=TAU_HELP),
-    robots: int = typer.Option(4, min=2, max=64, help="Team size (relay only)."),
+    robots: int = typer.Option(
+        4, callback=number("--robots", 2, 64), help="Team size (relay only)."
+    ),
     loss_until: float | None = typer.Option(
         None, callback=number("--loss-until", 0), help="Sim time at which faults stop."
     ),

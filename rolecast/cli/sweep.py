@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail
+from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail, number
 from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
 from rolecast.experiments.sweep import (
     DaskExecutor,
@@ -74,8 +74,12 @@ def _run(jobs: list[Job], out: Path, executor: Executor) -> list[dict[str, str]]
 def loss(
     scenario: Path = typer.Argument(..., help="Scenario file (manipulation)."),
     rates: str = typer.Option("0:0.9:0.1", help="Loss rates START:STOP:STEP or a,b,c."),
-    runs: int = typer.Option(200, min=1, help="Seeded runs per rate and mode."),
-    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    runs: int = typer.Option(
+        200, callback=number("--runs", 1), help="Seeded runs per rate and mode."
+    ),
+    jobs: int = typer.Option(
+        0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
+    ),
     out: Path = typer.Option(Path("out/loss"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:
@@ -138,8 +142,10 @@ def _table(series: dict[str, dict[float, list[float]]], x: str, rows: list[dict[
 def tau(
     scenario: Path = typer.Argument(..., help="Scenario file (search)."),
     taus: str = typer.Option("0:0.8:0.1", help="Thresholds τ START:STOP:STEP or a,b,c."),
-    runs: int = typer.Option(100, min=1, help="Seeded runs per τ."),
-    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    runs: int = typer.Option(100, callback=number("--runs", 1), help="Seeded runs per τ."),
+    jobs: int = typer.Option(
+        0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
+    ),
     out: Path = typer.Option(Path("out/tau"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:

@@ -204,7 +204,9 @@ def router(
 @app.command("up")
 def team_up(
     scenario: Path = typer.Argument(..., help="The scenario file."),
-    robots: int | None = typer.Option(None, min=1, help="Start only the first N robots."),
+    robots: int | None = typer.Option(
+        None, callback=number("--robots", 1), help="Start only the first N robots."
+    ),
     rtf: float = typer.Option(
         1.0, callback=number("--rtf", 0.01), help="Real-time factor of the world."
     ),
@@ -221,7 +223,9 @@ def team_up(
         None, help="Write one rerun recording (.rrd) of the run, merged from every process."
     ),
     robot_nice: int = typer.Option(
-        10, min=0, max=19, help="Run robots this much below the world's CPU priority."
+        10,
+        callback=number("--robot-nice", 0, 19),
+        help="Run robots this much below the world's CPU priority.",
     ),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
 ) -> None:
