@@ -47,6 +47,12 @@ goes away (or ``linger_wall_s`` after the result, at the latest). It also ends o
 (the CLI calls it on SIGTERM/SIGINT), when the world's token goes away before the result, or
 when no observation comes within ``start_timeout_wall_s``.
 
+*Receive checks* (``agent.inbound``). Every peer frame, observation and result is checked
+before use (its key, sender, seq and sim time) and a failing one is counted by kind, never
+raised. A robot steps each sim time once; observations before it is ready are not the world's;
+a result that a newer observation follows was not the world's either, and is taken back (the
+run goes on, and the robot's final reports are sent again for the real one).
+
 *Reports* (``wire.team``): each transition and engine event as it happens, peer losses, and at
 the end the counters the run's summary needs (messages, lossy-layer counters, latencies).
 

@@ -3,8 +3,13 @@
 Theory of operation
 -------------------
 *Start.* The world subscribes to commands and reports, declares its token
-(``rc/<team>/alive/world``) and waits until every expected robot has declared its ready token
-(bounded by ``start_timeout_wall_s``). Sim time starts then, so no robot misses tick 0.
+(``rc/<team>/alive/world``) and waits until every expected robot has declared its ready token,
+beside its alive token (bounded by ``start_timeout_wall_s``). Sim time starts then, so no
+robot misses tick 0.
+
+*Receive checks* (``world.inbound``): commands and reports only from their robot's key, never
+stamped after the world's sim time; report numbers and a final's claim bounded; each drop
+counted by kind (``WorldOutcome.receive_drops``).
 
 *Ticks.* As in bench mode (``rolecast.sim.world_run``): the observations of sensing tick k are
 published, the ``on_tick`` hook runs (the task's bookkeeping and, if asked, a recording's
@@ -232,7 +237,7 @@ class WorldProcess:
         try:
             await asyncio.wait_for(self._ready_event.wait(), self.cfg.start_timeout_wall_s)
         except TimeoutError:
-            missing = sorted(set(self.cfg.robots) - self._ready)
+            missing = sorted(r for r, b in self._bodies.items() if not (b.up and r in self._ready))
             self.outcome.end_reason = f"robots {missing} never became ready"
             log.error(
                 "world: robots %s were not ready within %.0f s (are they running, "
