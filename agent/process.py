@@ -81,6 +81,7 @@ from netem.link import LinkCounters
 from netem.net import Netem
 from wire.body import Observation
 from wire.bus import Handler, Subscription, alive_key, cmd_key, event_key, obs_key, state_key
+from wire.guard import SPOOFED
 from wire.messages import STR_LEN_MAX, Event, PeerMessage, Scalar, State
 from wire.team import (
     REPORT_EVENT,
@@ -538,7 +539,9 @@ class RobotProcess:
         if not self.inbound.result(msg, time.monotonic()):
             return
         if msg.name == RESEND:
-            if msg.dest == self.cfg.robot:
+            if self._result is None:  # the world asks again only after its result
+                self.inbound.drops.add(SPOOFED)
+            elif msg.dest == self.cfg.robot:
                 self.reporter.resend(msg)
             return
         first = self._result is None

@@ -3,13 +3,24 @@ each with explicit frames, times and wall clocks."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import Any
+
 import pytest
 
 from agent.inbound import PEER_LOST, RobotInbound
 from agent.latency import Histogram
+from agent.process import RobotConfig, RobotProcess
+from netem.faults import LinkFaults, NetemConfig
+from netem.net import Netem
+from rolecast.seeds import child_seed
+from rolecast.tasks.base import RunOptions
+from rolecast.tasks.registry import TASKS
 from rolecast.team.summary import Collector
+from scenarios import load_scenario
 from wire.body import Command, Observation
-from wire.bus import cmd_key, event_key, state_key
+from wire.bus import cmd_key, event_key, obs_key, state_key
 from wire.guard import (
     BAD_KEY,
     EARLY,
@@ -31,14 +42,18 @@ from wire.team import (
     REPORT_FINAL,
     REPORT_SENT_BY_NAME,
     REPORT_TRANSITION,
+    RESEND,
     RESULT,
     WORLD_ID,
+    result_key,
     robot_of,
     trace_key,
 )
 from world.inbound import REPORT_AHEAD_MAX, WorldInbound
+from world.sim import WorldSim
 
 TEAM = "t"
+COMM = Path(__file__).resolve().parents[1] / "scenarios" / "manipulation" / "comm-failure.toml"
 POSE = (0.0, 0.0, 0.0)
 TRANSITION = {"source": "Follow", "target": "Lead", "kind": "exchange", "reason": "confirm"}
 
@@ -231,3 +246,61 @@ def test_the_collector_drops_reports_it_could_not_read_and_keeps_the_first_of_a_
 def test_a_latency_histogram_ignores_buckets_named_with_unicode_digits() -> None:
     hist = Histogram.from_data({"b²": 5, "b3": 2, "b٣": 1})
     assert hist.total == 2
+
+
+# -- the robot shell: results and resend requests ----------------------------------------------
+
+
+class RecordingBus:
+    """A bus that only records what is published (the shell's handlers are called directly)."""
+
+    def __init__(self) -> None:
+        self.published: list[tuple[str, Any]] = []
+
+    def publish(self, key: str, msg: Any) -> None:
+        self.published.append((key, msg))
+
+    def flush(self) -> None:
+        pass
+
+
+def comm_robot() -> tuple[RobotProcess, RecordingBus, WorldSim]:
+    sim = WorldSim(load_scenario(COMM), child_seed(1, "world"))
+    engine = TASKS["manipulation"].engines(sim.scenario, RunOptions(seed=1))[1]
+    bus = RecordingBus()
+    netem = Netem(NetemConfig(LinkFaults()), child_seed(1, "net"))
+    proc = RobotProcess(RobotConfig(TEAM, 1, (2,), 1.1, rtf=10.0), engine, bus, netem)
+    proc.inbound.ready_wall_s = time.monotonic()
+    return proc, bus, sim
+
+
+def finals(bus: RecordingBus) -> int:
+    return sum(1 for _, m in bus.published if getattr(m, "name", "") == REPORT_FINAL)
+
+
+def test_a_robot_takes_back_a_result_that_a_newer_observation_follows() -> None:
+    proc, bus, sim = comm_robot()
+    first = sim.observe()[1]
+    proc._on_obs(obs_key(TEAM, 1), first)
+    assert proc.counters["steps"] == 1
+    forged = Event(WORLD_ID, 1, first.t_s, -1, RESULT, data={"end_reason": "completed"})
+    proc._on_result(result_key(TEAM), forged)
+    assert finals(bus) == 1  # it answered, as it must for the real one
+    proc._on_obs(obs_key(TEAM, 1), first)  # the same tick again: stale, not stepped twice
+    assert proc.counters["steps"] == 1 and proc.counters["obs_stale"] == 1
+    proc._on_obs(obs_key(TEAM, 1), sim.step_to_sense()[1])
+    assert proc.counters["steps"] == 2 and proc.inbound.revoked == 1
+    assert proc._result is None  # the run goes on
+
+
+def test_a_robot_resends_reports_only_after_the_result() -> None:
+    proc, bus, sim = comm_robot()
+    proc._on_obs(obs_key(TEAM, 1), sim.observe()[1])
+    ask = Event(WORLD_ID, 2, 0.0, 1, RESEND, data={"s0": 1})
+    bus.published.clear()
+    proc._on_result(result_key(TEAM), ask)
+    assert bus.published == [] and proc.inbound.drops.counts[SPOOFED] == 1
+    proc._on_result(result_key(TEAM), Event(WORLD_ID, 1, 0.0, -1, RESULT))
+    bus.published.clear()
+    proc._on_result(result_key(TEAM), ask)
+    assert [m.seq for _, m in bus.published] == [1]
