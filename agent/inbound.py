@@ -11,6 +11,7 @@ a monotonic wall clock the shell reads and passes in.
   (``wire.guard.SeqGuard``).
 * **Observations**: only the world (sender 0), only for this robot, only once this robot has
   said it is ready, and no later than the horizon.
+* **Tokens** (``alive/<id>``): a key that is not a plain id, or names a robot outside the team.
 * **Results**: only from the world, no later than the horizon. The shell also takes a result
   back if a newer observation follows it (``revoked``): the world observes nothing after the
   end, so that result was not the world's.
@@ -37,7 +38,7 @@ from wire.guard import (
     horizon_s,
 )
 from wire.messages import Ack, Event, State
-from wire.team import RESEND, RESULT, WORLD_ID, robot_of
+from wire.team import RESEND, RESULT, WORLD, WORLD_ID, robot_of
 
 PEER_LOST = "peer_lost"  # the event the shell injects when a peer is lost; never sent
 
@@ -98,6 +99,18 @@ class RobotInbound:
         if msg.t_s > self.horizon_s(wall_s):
             return self._drop(FAR_TIME)
         return True
+
+    def token(self, key: str) -> int | None:
+        """The team robot an ``alive/<id>`` key names, or None (counted, unless the world's)."""
+        robot = robot_of(key)
+        if robot is None:
+            if not key.endswith("/" + WORLD):
+                self.drops.add(BAD_KEY)
+            return None
+        if robot not in self.team:
+            self.drops.add(SPOOFED)
+            return None
+        return robot
 
     def counters(self) -> dict[str, int]:
         """The drop counters, as the final report carries them."""

@@ -341,7 +341,7 @@ class RobotProcess:
     # -- readiness and liveliness ----------------------------------------------------------
 
     def _on_alive(self, key: str, alive: bool) -> None:
-        peer = robot_of(key)
+        peer = self.inbound.token(key)
         if peer is None:
             if key.endswith("/" + WORLD):
                 self._on_world_token(alive)

@@ -157,6 +157,15 @@ def test_a_robot_takes_observations_only_from_the_world_for_itself_once_ready() 
     assert inbound.observation(obs(1.0), 100.1)
 
 
+def test_a_robot_ignores_tokens_of_bad_keys_and_strangers() -> None:
+    inbound = ready_robot()
+    assert inbound.token(f"rc/{TEAM}/alive/2") == 2 and inbound.token(f"rc/{TEAM}/alive/1") == 1
+    assert inbound.token(f"rc/{TEAM}/alive/world") is None  # the world's: not counted
+    assert inbound.token(f"rc/{TEAM}/alive/²") is None
+    assert inbound.token(f"rc/{TEAM}/alive/99") is None
+    assert inbound.drops.counts[BAD_KEY] == 1 and inbound.drops.counts[SPOOFED] == 1
+
+
 def test_a_robot_takes_results_only_from_the_world_and_not_from_the_future() -> None:
     inbound = ready_robot()
     result = Event(WORLD_ID, 1, 20.0, -1, RESULT, data={"end_reason": "completed"})
