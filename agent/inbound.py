@@ -67,6 +67,12 @@ class RobotInbound:
 
     def peer(self, key: str, msg: Any, now_s: float, wall_s: float) -> bool:
         """True to take a peer frame on `key` (not this robot's own); else counted."""
+        return self.origin(key, msg) and self.timing(msg, now_s, wall_s)
+
+    def origin(self, key: str, msg: Any) -> bool:
+        """The checks of a peer frame that need no clock: its key, sender and kind (the shell
+        runs them on arrival, before the lossy layer, so that a forged frame never draws on a
+        link's seeded stream nor counts as link traffic)."""
         sender = robot_of(key)
         if sender is None:
             return self._drop(BAD_KEY)
@@ -74,10 +80,15 @@ class RobotInbound:
             return self._drop(SPOOFED)
         if sender not in self.team or (type(msg) is Event and msg.name == PEER_LOST):
             return self._drop(SPOOFED)
+        return True
+
+    def timing(self, msg: State | Event | Ack, now_s: float, wall_s: float) -> bool:
+        """The checks of a peer frame at its delivery, at sim time `now_s`: its stamp, and a
+        State's seq."""
         if msg.t_s > self.horizon_s(wall_s):
             return self._drop(FAR_TIME)
         if type(msg) is State:
-            kind = self.seqs.check(sender, msg.seq, now_s)
+            kind = self.seqs.check(msg.sender, msg.seq, now_s)
             if kind is not None:
                 return self._drop(kind)
         return True

@@ -80,7 +80,7 @@ from netem.bus import LossyBus
 from netem.link import LinkCounters
 from netem.net import Netem
 from wire.body import Observation
-from wire.bus import Handler, Subscription, alive_key, cmd_key, event_key, obs_key, state_key
+from wire.bus import Bus, Handler, Subscription, alive_key, cmd_key, event_key, obs_key, state_key
 from wire.guard import SPOOFED
 from wire.messages import STR_LEN_MAX, Event, PeerMessage, Scalar, State
 from wire.team import (
@@ -230,6 +230,25 @@ class _ProbedBus:
         return inner.subscribe(key_expr, timed, wake=wake)
 
 
+class _Admitted:
+    """A bus whose subscriptions get only what ``admit(key, msg)`` lets through."""
+
+    def __init__(self, inner: Bus, admit: Callable[[str, Any], bool]) -> None:
+        self._inner, self._admit = inner, admit
+
+    def publish(self, key: str, msg: Any) -> None:
+        self._inner.publish(key, msg)
+
+    def subscribe(self, key_expr: str, handler: Handler, *, wake: bool = True) -> Subscription:
+        admit = self._admit
+
+        def admitted(key: str, msg: Any) -> None:
+            if admit(key, msg):
+                handler(key, msg)
+
+        return self._inner.subscribe(key_expr, admitted, wake=wake)
+
+
 class RobotProcess:
     """The shell around one robot's engine; see the module docstring."""
 
@@ -247,8 +266,9 @@ class RobotProcess:
         self._wall = wall_clock
         self._on_step = on_step
         self.latency = Histogram()
+        self.inbound = RobotInbound(cfg.robot, engine.peers, cfg.rtf)
         inner = _ProbedBus(bus, self.latency, wall_clock) if cfg.probe else bus
-        self.lossy = LossyBus(inner, netem, cfg.robot)
+        self.lossy = LossyBus(_Admitted(inner, self._admit), netem, cfg.robot)
         self.liveness = Liveness(engine.peers, cfg.deadline_s)
         if engine.lease_s is None:
             period_s = engine.state_period_s or cfg.heartbeat_period_s
@@ -259,7 +279,6 @@ class RobotProcess:
             raise ValueError(f"robot {cfg.robot}: mirror: no engine variable {unknown[0]!r}")
         # The (mode, mirrored values) last reported; None before the first step's report.
         self._mirrored: tuple[str, tuple[MirrorValue, ...]] | None = None
-        self.inbound = RobotInbound(cfg.robot, engine.peers, cfg.rtf)
         self.counters = {
             "steps": 0,
             "obs_stale": 0,
@@ -381,11 +400,18 @@ class RobotProcess:
 
     # -- receiving and stepping ------------------------------------------------------------
 
-    def _on_peer(self, key: str, msg: Any) -> None:
+    def _own(self, key: str, msg: Any) -> bool:
         me = self.cfg.robot
-        if getattr(msg, "sender", None) == me and robot_of(key) == me:
+        return getattr(msg, "sender", None) == me and robot_of(key) == me
+
+    def _admit(self, key: str, msg: Any) -> bool:
+        # Our own messages pass, as in bench mode, where the lossy layer sees them too.
+        return self._own(key, msg) or self.inbound.origin(key, msg)
+
+    def _on_peer(self, key: str, msg: Any) -> None:
+        if self._own(key, msg):
             return  # our own, back from the bus
-        if self.inbound.peer(key, msg, self.lossy.now_s, time.monotonic()):
+        if self.inbound.timing(msg, self.lossy.now_s, time.monotonic()):
             self._inbox.append(msg)
 
     def _on_obs(self, key: str, obs: Any) -> None:
