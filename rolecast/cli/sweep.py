@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from rolecast.cli.common import EXIT_BAD_INPUT
+from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail, number
 from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
 from rolecast.experiments.sweep import (
     DaskExecutor,
@@ -36,15 +36,22 @@ def _executor(jobs: int, scheduler: str | None) -> Executor:
     return LocalPool(jobs or (os.cpu_count() or 1))
 
 
-def _check(path: Path, values: str) -> list[float]:
+def _check(
+    path: Path, option: str, values: str, low: float, high: float | None = None
+) -> list[float]:
+    """The values of a START:STOP:STEP or a,b,c option, each in [low, high]; exit 2 (one line
+    naming the option) on a bad one or a bad scenario."""
     try:
         load_scenario(path)
-        return parse_range(values)
+        parsed = parse_range(values)
     except ScenarioError as exc:
         for problem in exc.problems:
             typer.echo(f"{exc.source}: {problem}", err=True)
     except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        fail(f"{option}: {exc}", EXIT_BAD_INPUT)
+    else:
+        check_numbers(option, parsed, low, high)
+        return parsed
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
@@ -67,13 +74,17 @@ def _run(jobs: list[Job], out: Path, executor: Executor) -> list[dict[str, str]]
 def loss(
     scenario: Path = typer.Argument(..., help="Scenario file (manipulation)."),
     rates: str = typer.Option("0:0.9:0.1", help="Loss rates START:STOP:STEP or a,b,c."),
-    runs: int = typer.Option(200, min=1, help="Seeded runs per rate and mode."),
-    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    runs: int = typer.Option(
+        200, callback=number("--runs", 1), help="Seeded runs per rate and mode."
+    ),
+    jobs: int = typer.Option(
+        0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
+    ),
     out: Path = typer.Option(Path("out/loss"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
-    values = _check(scenario, rates)
+    values = _check(scenario, "--rates", rates, 0.0, 1.0)
     todo = [
         Job(
             (("comm", comm), ("loss", f"{rate:g}"), ("seed", str(seed))),
@@ -131,13 +142,15 @@ def _table(series: dict[str, dict[float, list[float]]], x: str, rows: list[dict[
 def tau(
     scenario: Path = typer.Argument(..., help="Scenario file (search)."),
     taus: str = typer.Option("0:0.8:0.1", help="Thresholds τ START:STOP:STEP or a,b,c."),
-    runs: int = typer.Option(100, min=1, help="Seeded runs per τ."),
-    jobs: int = typer.Option(0, min=0, help="Worker processes (0: one per core)."),
+    runs: int = typer.Option(100, callback=number("--runs", 1), help="Seeded runs per τ."),
+    jobs: int = typer.Option(
+        0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
+    ),
     out: Path = typer.Option(Path("out/tau"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
 ) -> None:
     """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
-    values = _check(scenario, taus)
+    values = _check(scenario, "--taus", taus, 0.0)
     todo = [
         Job((("tau", f"{t:g}"), ("seed", str(seed))), str(scenario), seed, tau=t)
         for t in values
