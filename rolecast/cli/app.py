@@ -8,7 +8,18 @@ from __future__ import annotations
 
 import typer
 
-from rolecast.cli import automaton, bench, chaos, plot, run, scenario, sweep, team, view
+from rolecast.cli import (
+    automaton,
+    bench,
+    chaos,
+    plot,
+    run,
+    scenario,
+    snapshot,
+    sweep,
+    team,
+    view,
+)
 
 app = typer.Typer(
     name="rolecast",
@@ -26,6 +37,7 @@ run.register(app)
 chaos.register(app)
 team.register(app)
 view.register(app)
+snapshot.register(app)
 
 
 def main() -> None:

@@ -90,12 +90,14 @@ __all__ = [
     "recording",
     "rerun_binary",
     "scene_of",
+    "send_file",
     "viewer_problem",
 ]
 
 APPLICATION_ID = "rolecast"
 TIMELINE = "sim_time"
 FLUSH_TIMEOUT_S = 2.0
+SEND_TIMEOUT_S = 30.0
 Warn = Callable[[str], None]
 
 
@@ -459,3 +461,20 @@ def recording(
     finally:
         recorder.close()
         restore()
+
+
+def send_file(path: Path, url: str) -> None:
+    """Send a recording file to a rerun server at `url` (its gRPC proxy), as one recording."""
+    import rerun as rr
+
+    stores = rr.chunk.RrdReader(path).recordings()
+    if not stores:
+        raise RecordingError(f"{path}: no recording in the file")
+    store = stores[0]
+    stream = rr.RecordingStream(store.application_id, recording_id=store.recording_id)
+    stream.connect_grpc(url)
+    try:
+        stream.log_file_from_path(path)
+        stream.flush(timeout_sec=SEND_TIMEOUT_S)
+    finally:
+        stream.disconnect()
