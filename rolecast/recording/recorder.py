@@ -45,13 +45,16 @@ import numpy as np
 
 from rolecast.recording.scene import (
     DEFLECTION_M_MAX,
+    LABEL_GAP_M,
     ROLE_COLORS,
     LossWatch,
     Mark,
     Point,
     Scene,
     deflection_color,
+    label_positions,
     lost_marks,
+    robot_color,
     role_color,
     scene_of,
     sent_marks,
@@ -97,6 +100,10 @@ __all__ = [
 APPLICATION_ID = "rolecast"
 TIMELINE = "sim_time"
 FLUSH_TIMEOUT_S = 2.0
+PER_ROBOT_PLOTS_MAX = 4  # more robots share one plot with a legend
+MIN_ROLE_SHOWN_S = 1.0  # the role lanes show a role this long at least, so Wait is visible
+ARENA_MARGIN_M = 0.5
+SENSING_ALPHA = 0x40
 SEND_TIMEOUT_S = 30.0
 Warn = Callable[[str], None]
 
@@ -118,27 +125,64 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def blueprint(robots: Sequence[int]) -> Any:
-    """The default layout: the arena beside per-robot velocity and the role timelines."""
+def blueprint(
+    robots: Sequence[int],
+    *,
+    arena_m: tuple[float, float] | None = None,
+    speed_mps_max: float = 0.5,
+    utility: bool = False,
+) -> Any:
+    """The default layout: the arena beside the robots' speeds, the role timelines and the
+    message log; side panels collapsed, the time cursor paused at the start."""
     import rerun.blueprint as rrb
 
     def each(part: str) -> list[str]:  # query expressions take no "*" but a trailing "/**"
         return [f"/robots/{r}/{part}" for r in robots]
 
-    if len(robots) <= 4:
+    v = 1.15 * speed_mps_max  # a margin, so that no tick label is clipped at the edge
+    speed_axis = rrb.ScalarAxis(range=(-v, v))
+    if len(robots) <= PER_ROBOT_PLOTS_MAX:  # the title names the robot; no legend over the line
         speeds = [
-            rrb.TimeSeriesView(origin=f"/robots/{r}/velocity", name=f"robot {r}: v [m/s]")
+            rrb.TimeSeriesView(
+                origin=f"/robots/{r}/velocity",
+                name=f"robot {r}: v [m/s]",
+                axis_y=speed_axis,
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
             for r in robots
         ]
-    else:
-        speeds = [rrb.TimeSeriesView(contents=each("velocity"), name="v [m/s]")]
-    arena = rrb.Spatial2DView(origin="/", contents=["/world/**", "/robots/**"], name="arena [m]")
+    else:  # one plot, a legend naming each robot in its colour
+        legend = rrb.PlotLegend(corner="RightBottom")
+        speeds = [
+            rrb.TimeSeriesView(
+                contents=each("velocity"), name="v [m/s]", axis_y=speed_axis, plot_legend=legend
+            )
+        ]
+    if utility:
+        legend = rrb.PlotLegend(corner="RightBottom")
+        speeds.append(
+            rrb.TimeSeriesView(contents=each("utility"), name="utility μ", plot_legend=legend)
+        )
     right = rrb.Vertical(
         *speeds,
-        rrb.StateTimelineView(contents=each("role"), name="roles"),
+        rrb.StateTimelineView(
+            contents=each("role"), name=f"roles (each shown ≥ {MIN_ROLE_SHOWN_S:g} s)"
+        ),
         rrb.TextLogView(contents=each("log"), name="messages"),
     )
-    return rrb.Blueprint(rrb.Horizontal(arena, right, column_shares=[3, 2]))
+    bounds = None
+    if arena_m is not None:  # 2D views draw +y down; the arena is flipped into y <= 0
+        (w, h), m = arena_m, ARENA_MARGIN_M
+        bounds = rrb.VisualBounds2D(x_range=(-m, w + m), y_range=(-(h + m), m))
+    arena = rrb.Spatial2DView(
+        origin="/", contents=["/world/**", "/robots/**"], name="arena [m]", visual_bounds=bounds
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(arena, right, column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="paused"),
+    )
 
 
 @dataclass
@@ -146,6 +190,7 @@ class _Shown:
     """What is on screen for one robot, so only changes are logged."""
 
     role: str | None = None
+    role_shown_s: float = -math.inf  # when the role lane last changed
     sent: bool = False
     lost: bool = False
     path: bool = False
@@ -276,9 +321,17 @@ class Recorder:
         robots = sorted(r.id for r in snap.robots)
         for robot in robots:
             self._log(f"robots/{robot}/role", config, static=True)
-            series = rr.SeriesLines(names=[f"robot {robot}"])
+            series = rr.SeriesLines(names=[f"robot {robot}"], colors=[robot_color(robot)])
             self._log(f"robots/{robot}/velocity", series, static=True)
-        self._rec.send_blueprint(blueprint(robots))
+            self._log(f"robots/{robot}/utility", series, static=True)
+        scene = self.scene
+        layout = blueprint(
+            robots,
+            arena_m=snap.arena_m,
+            speed_mps_max=scene.speed_mps_max,
+            utility=scene.has_utility,
+        )
+        self._rec.send_blueprint(layout)
 
     def _log_obstacles(self, snap: Snapshot) -> None:
         rr, color = self._rr, [0x7F8C8DFF]
@@ -301,17 +354,23 @@ class Recorder:
         self._rec.set_time(TIMELINE, duration=snap.t_s)
         rr, sensing = self._rr, self.scene.sensing_m
         arms = {a.robot: a for a in snap.arms}
-        for r in snap.robots:
+        labels = label_positions([(r.pose[0], r.pose[1], r.radius_m) for r in snap.robots])
+        for r, label in zip(snap.robots, labels, strict=True):
             x, y, th = r.pose
             base = f"robots/{r.id}"
             self._log(
                 f"{base}/body", rr.Points2D.from_fields(positions=[(x, y)], radii=[r.radius_m])
             )
+            self._log(f"{base}/label", rr.Points2D.from_fields(positions=[label], radii=[0.0]))
             tip = (x + r.radius_m * math.cos(th), y + r.radius_m * math.sin(th))
-            self._log(f"{base}/heading", rr.LineStrips2D([[(x, y), tip]], colors=[0x202020FF]))
-            if r.id in sensing:
+            heading = rr.LineStrips2D([[(x, y), tip]], radii=0.03, colors=[robot_color(r.id)])
+            self._log(f"{base}/heading", heading)
+            if r.id in sensing:  # faint: what a robot can sense, not what to look at
                 half = [(sensing[r.id], sensing[r.id])]
-                circle = rr.Ellipses2D(centers=[(x, y)], half_sizes=half, colors=[0xAAAAAA80])
+                color = [robot_color(r.id, SENSING_ALPHA)]
+                circle = rr.Ellipses2D(
+                    centers=[(x, y)], half_sizes=half, line_radii=0.01, colors=color
+                )
                 self._log(f"{base}/sensing", circle)
             self._log(f"{base}/velocity", rr.Scalars([forward_speed(r.pose, r.vel)]))
             self._log_arm(r.id, r.arm, arms.get(r.id))
@@ -331,13 +390,16 @@ class Recorder:
     def _log_object(self, o: ObjectState) -> None:
         entity = f"world/objects/{o.id}"
         if o.retired:
-            self._clear(entity)
+            self._rec.log(entity, self._rr.Clear(recursive=True))
             return
         x, y, th = o.pose
-        style: dict[str, Any] = {
-            "labels": [f"k={o.k} v={o.v:g}"],
-            "colors": [0x2ECC71FF if o.in_goal else 0xA0522DFF],
-        }
+        color = 0x2E9E5BFF if o.in_goal else 0xA0522DFF
+        style: dict[str, Any] = {"colors": [color]}
+        above = (x, y + max(o.size_m) / 2 + LABEL_GAP_M)  # beside the robots docked at it
+        tag = self._rr.Points2D.from_fields(
+            positions=[above], radii=[0.0], labels=[f"k={o.k} v={o.v:g}"], colors=[color]
+        )
+        self._log(f"{entity}/label", tag)
         if o.shape == "disc":
             half = [(o.size_m[0] / 2, o.size_m[0] / 2)]
             self._log(entity, self._rr.Ellipses2D(centers=[(x, y)], half_sizes=half, **style))
@@ -372,12 +434,14 @@ class Recorder:
         self._rec.set_time(TIMELINE, duration=t_s)
         rr, shown, base = self._rr, self._shown.setdefault(robot, _Shown()), f"robots/{robot}"
         if role != shown.role:
-            shown.role = role
-            self._log(f"{base}/role", rr.StateChange(state=[role]))
-            label = [f"{robot} {role}"]
-            self._log(
-                f"{base}/body", rr.Points2D.from_fields(colors=[role_color(role)], labels=label)
-            )
+            first, shown.role = shown.role is None, role
+            self._role_lane(base, role, t_s, shown)
+            if first:  # the initial role is no change: the first change is shown when it is
+                shown.role_shown_s = -math.inf
+            color = [role_color(role)]
+            self._log(f"{base}/body", rr.Points2D.from_fields(colors=color))
+            label = rr.Points2D.from_fields(colors=color, labels=[f"{robot} {role}"])
+            self._log(f"{base}/label", label)
         if utility is not None:
             self._log(f"{base}/utility", rr.Scalars([utility]))
         sent = sent_marks(robot, outbox, sorted(poses))
@@ -388,6 +452,14 @@ class Recorder:
             if mark.label != "ack":
                 self._log(f"{base}/log", rr.TextLog(mark.text()))
         shown.path = self._path(f"{base}/path", path, shown.path)
+
+    def _role_lane(self, base: str, role: str, t_s: float, shown: _Shown) -> None:
+        """The role timeline's change, MIN_ROLE_SHOWN_S after the previous one at the earliest:
+        a 0.1 s Wait would be a sliver no one sees (the arena's label has the exact time)."""
+        shown.role_shown_s = max(t_s, shown.role_shown_s + MIN_ROLE_SHOWN_S)
+        self._rec.set_time(TIMELINE, duration=shown.role_shown_s)
+        self._log(f"{base}/role", self._rr.StateChange(state=[role]))
+        self._rec.set_time(TIMELINE, duration=t_s)
 
     def _arrows(
         self, entity: str, marks: Sequence[Mark], poses: Mapping[int, Point], shown: bool

@@ -7,6 +7,7 @@ process shells can use these helpers to feed a recorder in team mode, as the ben
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
@@ -22,22 +23,40 @@ if TYPE_CHECKING:
     from wire.messages import PeerMessage
 
 Point = tuple[float, float]
+LABEL_GAP_M = 0.35  # labels sit beside their robot or object, not on it
+LABEL_NEIGHBOUR_M = 2.0  # robots this close push each other's labels apart
 DEFLECTION_M_MAX = 0.10  # the schema's default arm limit
-# Role colours shared by recordings and figures; other roles get a stable hashed colour.
+# Role colours shared by recordings and figures; other roles get a stable hashed colour. Dark
+# enough for white label text and a white background, and apart in hue: the exchange roles
+# (Wait, Accept) are the warm ones, so that a handover stands out from Lead and Follow.
 ROLE_COLORS = {
-    "Dock": "#bbbbbb",
-    "Docked": "#dddddd",
-    "Lead": "#1f3a93",
-    "Follow": "#7fb3d5",
-    "Accept": "#a9cce3",
-    "Wait": "#f5b041",
-    "Done": "#82e0aa",
-    "Explore": "#f2f2f2",
-    "AttachLead": "#d7bde2",
-    "Attach": "#af7ac5",
-    "Approach": "#f9e79f",
-    "Transport": "#1f3a93",
+    "Dock": "#8c8c8c",
+    "Docked": "#5f5f5f",
+    "Lead": "#1f4fd0",
+    "Follow": "#0e8f7e",
+    "Accept": "#c2185b",
+    "Wait": "#e67700",
+    "Done": "#5c7f1e",
+    "Explore": "#8c8c8c",
+    "AttachLead": "#7b2fa8",
+    "Attach": "#c2185b",
+    "Approach": "#b8860b",
+    "Transport": "#1f4fd0",
 }
+# One colour per robot, the same in every panel (plots, heading, sensing circle); apart from
+# the exchange roles' colours, so that a plot line never reads as a role.
+ROBOT_COLORS = (
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+    "#8c564b",
+    "#17becf",
+    "#7f7f7f",
+    "#bcbd22",
+    "#1f77b4",
+    "#e377c2",
+    "#393b79",
+)
 MESSAGE_COLORS = {
     "offer": 0xF39C12FF,
     "request": 0x8E44ADFF,
@@ -59,6 +78,14 @@ class Scene:
     sensing_m: Mapping[int, float] = field(default_factory=dict)
     deflection_m_max: Mapping[int, float] = field(default_factory=dict)
     task: Binding | None = None
+    speed_mps_max: float = 0.5  # the fastest robot's: the velocity plots' range
+
+    @property
+    def has_utility(self) -> bool:
+        """True if the task computes a utility to plot."""
+        from rolecast.tasks.base import Binding
+
+        return self.task is not None and type(self.task).utility is not Binding.utility
 
     def utility(self, engine: RoleEngine, obs: Observation | None) -> float | None:
         """The robot's utility μ, if its task has one."""
@@ -81,6 +108,7 @@ def scene_of(sc: Scenario) -> Scene:
         {r.id: sc.robot_type(r).sensing_radius_m for r in sc.robots},
         {r.id: sc.arm_of(r).deflection_m_max for r in sc.robots},
         TASKS.get(sc.task.kind) if sc.task is not None else None,
+        max((sc.robot_type(r).speed_mps_max for r in sc.robots), default=0.5),
     )
 
 
@@ -90,6 +118,31 @@ def role_color(role: str) -> int:
         return (int(ROLE_COLORS[role].lstrip("#"), 16) << 8) | 0xFF
     digest = hashlib.blake2b(role.encode(), digest_size=3).digest()
     return (int.from_bytes(digest, "big") << 8) | 0xFF
+
+
+def robot_color(robot: int, alpha: int = 0xFF) -> int:
+    """A robot's RGBA colour: the palette's, by id (ids beyond it wrap around)."""
+    rgb = int(ROBOT_COLORS[(robot - 1) % len(ROBOT_COLORS)].lstrip("#"), 16)
+    return (rgb << 8) | alpha
+
+
+def label_positions(robots: Sequence[tuple[float, float, float]]) -> list[Point]:
+    """Where each robot's label goes (robots as x, y, radius): beside it, away from the robots
+    near it, so that robots gathered at an object do not write their labels over each other."""
+    out: list[Point] = []
+    for i, (x, y, radius) in enumerate(robots):
+        near = [
+            (ox, oy)
+            for j, (ox, oy, _) in enumerate(robots)
+            if j != i and math.hypot(ox - x, oy - y) < LABEL_NEIGHBOUR_M
+        ]
+        dx = x - sum(p[0] for p in near) / len(near) if near else 0.0
+        dy = y - sum(p[1] for p in near) / len(near) if near else 0.0
+        norm = math.hypot(dx, dy)
+        ux, uy = (dx / norm, dy / norm) if norm > 1e-6 else (0.0, -1.0)
+        gap = radius + LABEL_GAP_M
+        out.append((x + ux * gap, y + uy * gap))
+    return out
 
 
 def deflection_color(ratio: float) -> tuple[int, int, int]:
