@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import subprocess
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -64,6 +65,7 @@ from rolecast.recording.tools import (
     VIEWER_PORT,
     RecordingError,
     address_of,
+    compact,
     flush_on_signals,
     merge,
     reachable,
@@ -247,11 +249,17 @@ class Recorder:
         except RuntimeError as exc:
             self._warn(f"warning: recording not fully flushed: {exc}")
         self._rec.disconnect()
+        if self._file is not None and self._file.is_file():
+            try:
+                compact(self._file)
+            except (RecordingError, OSError, subprocess.SubprocessError) as exc:
+                self._warn(f"warning: recording not compacted ({exc}); it opens slower")
 
     # -- sinks ------------------------------------------------------------------------------
 
     def _targets(self, sinks: Sinks) -> list[Any]:
         targets: list[Any] = []
+        self._file = sinks.path
         if sinks.path is not None:
             sinks.path.parent.mkdir(parents=True, exist_ok=True)
             targets.append(self._rr.FileSink(str(sinks.path)))

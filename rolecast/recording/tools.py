@@ -73,17 +73,28 @@ def reachable(address: tuple[str, int]) -> bool:
 
 
 def merge(paths: Sequence[Path], out: Path) -> Path:
-    """Merge the per-process recordings of one run into `out` (rerun's `rerun rrd merge`)."""
+    """Merge the per-process recordings of one run into `out`, compacted (`rerun rrd
+    optimize`, which merges as `rrd merge` does and also joins small chunks)."""
     binary = rerun_binary()
     if binary is None:
         raise RecordingError(f"merging recordings needs rerun-sdk ({INSTALL_HINT})")
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [str(binary), "rrd", "merge", "-o", str(out), *(str(p) for p in paths)]
+    tmp = out.with_name(out.name + ".tmp")
+    cmd = [str(binary), "rrd", "optimize", "-o", str(tmp), *(str(p) for p in paths)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=MERGE_TIMEOUT_S, check=False)
     if done.returncode != 0:
+        tmp.unlink(missing_ok=True)
         tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        raise RecordingError(f"rerun rrd merge failed: {tail}")
+        raise RecordingError(f"rerun rrd optimize failed: {tail}")
+    os.replace(tmp, out)
     return out
+
+
+def compact(path: Path) -> Path:
+    """Rewrite a recording in place with its chunks compacted, so that it opens fast: the SDK
+    writes many small chunks as a run goes (one per entity per flush), the viewer pays per
+    chunk on opening."""
+    return merge([path], path)
 
 
 def flush_on_signals(

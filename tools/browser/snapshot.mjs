@@ -100,8 +100,8 @@ function viewerState(bytes) {
       const range = tl[3] ? decode(tl[3][0]) : {};
       return {
         name: text(decode(tl[1][0])[1]?.[0]),
-        start: range[1] ? Number(signed(range[1][0])) : null,
-        end: range[2] ? Number(signed(range[2][0])) : null,
+        start: tl[3] ? Number(signed(range[1]?.[0] ?? 0n)) : null,
+        end: tl[3] ? Number(signed(range[2]?.[0] ?? 0n)) : null,
       };
     });
     let cursor = null;
@@ -110,7 +110,7 @@ function viewerState(bytes) {
       const time = tc[3] ? decode(tc[3][0])[1] : undefined;
       cursor = {
         timeline: tc[1] ? text(decode(tc[1][0])[1]?.[0]) : null,
-        time: time ? Number(signed(time[0])) : null,
+        time: tc[3] ? Number(signed(time?.[0] ?? 0n)) : null,
       };
     }
     return { store_id: text(rec[1]?.[0]), timelines, cursor };
@@ -176,11 +176,12 @@ async function main() {
     await page.waitForFunction(() => window._handle !== undefined, null, {
       timeout: Math.max(1, deadline - Date.now()),
     });
+    const started_s = (Date.now() - started) / 1000;
     const { recording } = await waitLoaded(page, job.timeline, deadline);
     const load_s = (Date.now() - started) / 1000;
     const shots = [];
     for (const shot of job.shots) shots.push(await shoot(page, job.timeline, shot));
-    process.stdout.write(JSON.stringify({ ok: true, load_s, recording, shots }) + "\n");
+    process.stdout.write(JSON.stringify({ ok: true, started_s, load_s, recording, shots }) + "\n");
   } catch (err) {
     process.stdout.write(JSON.stringify({ ok: false, error: String(err?.message ?? err) }) + "\n");
     process.exitCode = 1;
