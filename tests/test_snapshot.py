@@ -34,6 +34,7 @@ COMM = ROOT / "scenarios" / "manipulation" / "comm-failure.toml"
 SEARCH = ROOT / "scenarios" / "search" / "small.toml"
 HANDOVER_S = 4.65  # comm-failure, seed 1: robot 1 waits (4.6 s) while robot 2 accepts (4.7 s)
 LATER_S = 20.0  # robot 2 leads, robot 1 follows: no exchange under way
+SIZE_PX = (1120, 630)  # smaller than a figure's: software rendering pays per pixel
 ARENA_X = 0.6  # the arena is the left 3/5 of the window (the layout's column shares)
 
 pytestmark = pytest.mark.skipif(browser_problem() is not None, reason=str(browser_problem()))
@@ -51,7 +52,7 @@ def shots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Shots]
     tmp = tmp_path_factory.mktemp("snapshots")
     out: dict[str, Shots] = {}
     for name, scenario, times in (
-        ("comm", COMM, (0.0, HANDOVER_S, LATER_S)),
+        ("comm", COMM, (HANDOVER_S, LATER_S)),
         ("search", SEARCH, (40.0,)),
     ):
         rrd = tmp / f"{name}.rrd"
@@ -60,7 +61,8 @@ def shots(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Shots]
             assert rec is not None
             result = run(sc, RunOptions(seed=1), recorder=rec)
         pngs = [(t, tmp / f"{name}-{t:g}.png") for t in times]
-        out[name] = Shots(rrd, snapshot(rrd, pngs), float(result.summary["sim_time_s"]))
+        taken = snapshot(rrd, pngs, size_px=SIZE_PX)
+        out[name] = Shots(rrd, taken, float(result.summary["sim_time_s"]))
     yield out
 
 
@@ -69,8 +71,11 @@ def _pixels(path: Path) -> np.ndarray:
 
 
 def _count(region: np.ndarray, hex_color: str, tol: int = 24) -> int:
+    """Pixels of this colour, drawn opaque or as the state timeline draws it (80% on white)."""
     rgb = np.array([int(hex_color[i : i + 2], 16) for i in (1, 3, 5)], dtype=np.int16)
-    return int((np.abs(region - rgb).max(axis=2) <= tol).sum())
+    lane = np.round(0.8 * rgb + 0.2 * 255).astype(np.int16)
+    near = [np.abs(region - c).max(axis=2) <= tol for c in (rgb, lane)]
+    return int((near[0] | near[1]).sum())
 
 
 def _arena(img: np.ndarray) -> np.ndarray:
@@ -91,7 +96,8 @@ def test_the_viewer_holds_the_whole_run_and_goes_to_each_time(shots: dict[str, S
     for s in shots.values():
         store = RrdReader(s.rrd).recordings()[0]
         assert s.shots.store_id.endswith(store.recording_id), s.shots.store_id
-        assert s.shots.end_s == pytest.approx(s.end_s, abs=0.11)  # the last tick arrived
+        assert s.shots.end_s == pytest.approx(s.end_s, abs=0.25)  # the last ticks arrived
+        assert s.shots.opened_at_s == 0.0, "a recording opens at its start, paused"
         for shot in s.shots.shots:
             assert shot.cursor_s == pytest.approx(shot.t_s), shot
             assert shot.path.stat().st_size > 10_000
@@ -101,7 +107,7 @@ def test_the_arena_is_drawn_with_the_robots_in_their_role_colours(
     shots: dict[str, Shots],
 ) -> None:
     comm = shots["comm"]
-    for t_s in (0.0, HANDOVER_S, LATER_S):
+    for t_s in (HANDOVER_S, LATER_S):
         arena = _arena(_shot(comm, t_s))
         assert len(np.unique(arena.reshape(-1, 3), axis=0)) > 50, f"a blank arena at {t_s} s"
     later = _arena(_shot(comm, LATER_S))

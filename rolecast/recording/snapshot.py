@@ -64,11 +64,13 @@ class Shot:
 
 @dataclass(frozen=True)
 class Snapshots:
-    """What the viewer showed: how long the recording took to load, its id, the shots."""
+    """What the viewer showed: how long the recording took to load, its id, the end of its
+    timeline, where the time cursor was once it had loaded, the shots."""
 
     load_s: float
     store_id: str
     end_s: float | None
+    opened_at_s: float | None
     shots: tuple[Shot, ...]
 
 
@@ -207,4 +209,7 @@ def _snapshots(result: dict[str, object]) -> Snapshots:
     load_s = result["load_s"]
     assert isinstance(load_s, int | float)
     end_s = None if not ends or ends[0] is None else ends[0] / 1e9
-    return Snapshots(float(load_s), str(recording["store_id"]), end_s, shots)
+    cursor = recording.get("cursor") or {}
+    opened = cursor.get("time") if cursor.get("timeline") == TIMELINE else None
+    opened_s = None if opened is None else opened / 1e9
+    return Snapshots(float(load_s), str(recording["store_id"]), end_s, opened_s, shots)
