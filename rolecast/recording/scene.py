@@ -7,6 +7,7 @@ process shells can use these helpers to feed a recorder in team mode, as the ben
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -92,12 +93,42 @@ class Scene:
         return None if self.task is None else self.task.utility(engine, obs)
 
     def planned_path(self, engine: RoleEngine, obs: Observation | None) -> list[Point] | None:
-        """The path the task draws for the robot, if any."""
-        return None if self.task is None else self.task.planned_path(engine, obs)
+        """The path the task draws for the robot, if any, as far as the robot can sense: a
+        plan is made around the obstacles in sight, and beyond them it is a straight line
+        through whatever the robot has not seen yet, which is not where it will go."""
+        path = None if self.task is None else self.task.planned_path(engine, obs)
+        radius = self.sensing_m.get(engine.robot)
+        if not path or obs is None or radius is None:
+            return path
+        return within((obs.pose[0], obs.pose[1]), radius, path)
 
     def roles(self) -> tuple[str, ...]:
         """The task's modes (every role a robot can be in), none without a task."""
         return () if self.task is None else tuple(self.task.automaton.build().modes)
+
+
+def within(center: Point, radius_m: float, path: Sequence[Point]) -> list[Point]:
+    """The polyline `path` from its start up to where it first leaves the disc (center,
+    radius_m); the whole path if it stays inside, only its start if it starts outside."""
+    out = [path[0]]
+    if math.dist(path[0], center) > radius_m:
+        return out
+    for a, b in itertools.pairwise(path):
+        if math.dist(b, center) <= radius_m:
+            out.append(b)
+            continue
+        out.append(_exit_point(a, b, center, radius_m))
+        break
+    return out
+
+
+def _exit_point(a: Point, b: Point, c: Point, r: float) -> Point:
+    """Where segment a→b (a inside the circle, b outside) crosses the circle (c, r)."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    fx, fy = a[0] - c[0], a[1] - c[1]
+    qa, qb, qc = dx * dx + dy * dy, 2 * (fx * dx + fy * dy), fx * fx + fy * fy - r * r
+    t = (-qb + math.sqrt(max(0.0, qb * qb - 4 * qa * qc))) / (2 * qa)
+    return (a[0] + t * dx, a[1] + t * dy)
 
 
 def scene_of(sc: Scenario) -> Scene:

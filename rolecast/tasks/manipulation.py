@@ -88,6 +88,7 @@ def engine_params(sc: Scenario, overrides: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
+BACKUP_DRAWN_M = 1.0  # how much of a backing-up leader's way back recordings draw
 STATE_PERIOD_S = 0.1  # the engines' state broadcast period (EngineSpec's default)
 
 
@@ -129,6 +130,13 @@ class ManipulationBinding(Binding):
         view = self.view_of(engine, obs)
         box = flows.box_seen(view)
         start = (box.x, box.y) if box is not None else (obs.pose[0], obs.pose[1])
+        if engine.vars.get("reason") == "backup":  # it reverses along its heading, not the plan
+            th = obs.pose[2]
+            back = (
+                start[0] - BACKUP_DRAWN_M * math.cos(th),
+                start[1] - BACKUP_DRAWN_M * math.sin(th),
+            )
+            return [start, back]
         return [start, *flows.box_path(view)]
 
 
