@@ -46,7 +46,6 @@ import numpy as np
 
 from rolecast.recording.scene import (
     DEFLECTION_M_MAX,
-    LABEL_GAP_M,
     ROLE_COLORS,
     LossWatch,
     Mark,
@@ -54,7 +53,9 @@ from rolecast.recording.scene import (
     Scene,
     deflection_color,
     label_positions,
+    label_text,
     lost_marks,
+    object_label_at,
     robot_color,
     role_color,
     scene_of,
@@ -138,40 +139,15 @@ def blueprint(
     message log; side panels collapsed, the time cursor paused at the start."""
     import rerun.blueprint as rrb
 
-    def each(part: str) -> list[str]:  # query expressions take no "*" but a trailing "/**"
-        return [f"/robots/{r}/{part}" for r in robots]
-
-    v = 1.15 * speed_mps_max  # a margin, so that no tick label is clipped at the edge
-    speed_axis = rrb.ScalarAxis(range=(-v, v))
-    if len(robots) <= PER_ROBOT_PLOTS_MAX:  # the title names the robot; no legend over the line
-        speeds = [
-            rrb.TimeSeriesView(
-                origin=f"/robots/{r}/velocity",
-                name=f"robot {r}: v [m/s]",
-                axis_y=speed_axis,
-                plot_legend=rrb.PlotLegend(visible=False),
-            )
-            for r in robots
-        ]
-    else:  # one plot, a legend naming each robot in its colour
-        legend = rrb.PlotLegend(corner="RightBottom")
-        speeds = [
-            rrb.TimeSeriesView(
-                contents=each("velocity"), name="v [m/s]", axis_y=speed_axis, plot_legend=legend
-            )
-        ]
-    if utility:
-        legend = rrb.PlotLegend(corner="RightBottom")
-        speeds.append(
-            rrb.TimeSeriesView(contents=each("utility"), name="utility μ", plot_legend=legend)
-        )
-    right = rrb.Vertical(
-        *speeds,
-        rrb.StateTimelineView(
-            contents=each("role"), name=f"roles (each shown ≥ {MIN_ROLE_SHOWN_S:g} s)"
-        ),
-        rrb.TextLogView(contents=each("log"), name="messages"),
+    plots = _plots(robots, speed_mps_max, utility)
+    roles = rrb.StateTimelineView(
+        contents=_each(robots, "role"), name=f"roles (each shown ≥ {MIN_ROLE_SHOWN_S:g} s)"
     )
+    log = rrb.TextLogView(contents=_each(robots, "log"), name="messages")
+    if len(robots) > PER_ROBOT_PLOTS_MAX:  # room for the legend and a lane per robot
+        right = rrb.Vertical(rrb.Tabs(*plots), roles, log, row_shares=[4, 4, 2])
+    else:
+        right = rrb.Vertical(*plots, roles, log)
     bounds = None
     if arena_m is not None:  # 2D views draw +y down; the arena is flipped into y <= 0
         (w, h), m = arena_m, ARENA_MARGIN_M
@@ -187,12 +163,49 @@ def blueprint(
     )
 
 
+def _each(robots: Sequence[int], part: str) -> list[str]:
+    return [f"/robots/{r}/{part}" for r in robots]  # no "*" in query expressions
+
+
+def _plots(robots: Sequence[int], speed_mps_max: float, utility: bool) -> list[Any]:
+    """Velocity plots, one a robot for small teams (the title names it; no legend over the
+    line), else one with a legend naming each robot in its colour; utility likewise."""
+    import rerun.blueprint as rrb
+
+    v = 1.15 * speed_mps_max  # a margin, so that no tick label is clipped at the edge
+    axis = rrb.ScalarAxis(range=(-v, v))
+    legend = rrb.PlotLegend(corner="RightBottom")
+    if len(robots) <= PER_ROBOT_PLOTS_MAX:
+        hidden = rrb.PlotLegend(visible=False)
+        plots = [
+            rrb.TimeSeriesView(
+                origin=f"/robots/{r}/velocity",
+                name=f"robot {r}: v [m/s]",
+                axis_y=axis,
+                plot_legend=hidden,
+            )
+            for r in robots
+        ]
+    else:
+        velocity = _each(robots, "velocity")
+        plots = [
+            rrb.TimeSeriesView(contents=velocity, name="v [m/s]", axis_y=axis, plot_legend=legend)
+        ]
+    if utility:
+        mu = rrb.TimeSeriesView(
+            contents=_each(robots, "utility"), name="utility μ", plot_legend=legend
+        )
+        plots.append(mu)
+    return plots
+
+
 @dataclass
 class _Shown:
     """What is on screen for one robot, so only changes are logged."""
 
     role: str | None = None
     role_shown_s: float = -math.inf  # when the role lane last changed
+    label: str | None = None
     sent: bool = False
     lost: bool = False
     path: bool = False
@@ -362,7 +375,10 @@ class Recorder:
         self._rec.set_time(TIMELINE, duration=snap.t_s)
         rr, sensing = self._rr, self.scene.sensing_m
         arms = {a.robot: a for a in snap.arms}
-        labels = label_positions([(r.pose[0], r.pose[1], r.radius_m) for r in snap.robots])
+        shown = [o for o in snap.objects if not o.retired]
+        objects = [(o.pose[0], o.pose[1]) for o in shown] + [object_label_at(o) for o in shown]
+        places = [(r.pose[0], r.pose[1], r.radius_m) for r in snap.robots]
+        labels = label_positions(places, objects)
         for r, label in zip(snap.robots, labels, strict=True):
             x, y, th = r.pose
             base = f"robots/{r.id}"
@@ -403,9 +419,11 @@ class Recorder:
         x, y, th = o.pose
         color = 0x2E9E5BFF if o.in_goal else 0xA0522DFF
         style: dict[str, Any] = {"colors": [color]}
-        above = (x, y + max(o.size_m) / 2 + LABEL_GAP_M)  # beside the robots docked at it
-        tag = self._rr.Points2D.from_fields(
-            positions=[above], radii=[0.0], labels=[f"k={o.k} v={o.v:g}"], colors=[color]
+        tag = self._rr.Points2D.from_fields(  # robots' labels keep away from it
+            positions=[object_label_at(o)],
+            radii=[0.0],
+            labels=[f"k={o.k} v={o.v:g}"],
+            colors=[color],
         )
         self._log(f"{entity}/label", tag)
         if o.shape == "disc":
@@ -446,9 +464,11 @@ class Recorder:
             self._role_lane(base, role, t_s, shown)
             if first:  # the initial role is no change: the first change is shown when it is
                 shown.role_shown_s = -math.inf
-            color = [role_color(role)]
-            self._log(f"{base}/body", rr.Points2D.from_fields(colors=color))
-            label = rr.Points2D.from_fields(colors=color, labels=[f"{robot} {role}"])
+            self._log(f"{base}/body", rr.Points2D.from_fields(colors=[role_color(role)]))
+        text = label_text(robot, role, poses)
+        if text != shown.label:
+            shown.label = text
+            label = rr.Points2D.from_fields(colors=[role_color(role)], labels=[text])
             self._log(f"{base}/label", label)
         if utility is not None:
             self._log(f"{base}/utility", rr.Scalars([utility]))

@@ -22,9 +22,11 @@ if TYPE_CHECKING:
     from scenarios.schema import Scenario
     from wire.body import Observation
     from wire.messages import PeerMessage
+    from world.snapshot import ObjectState
 
 Point = tuple[float, float]
 LABEL_GAP_M = 0.35  # labels sit beside their robot or object, not on it
+CROWDED_M = 1.2  # closer than this, a robot's label is its id alone
 LABEL_NEIGHBOUR_M = 2.0  # robots this close push each other's labels apart
 DEFLECTION_M_MAX = 0.10  # the schema's default arm limit
 # Role colours shared by recordings and figures; other roles get a stable hashed colour. Dark
@@ -157,16 +159,16 @@ def robot_color(robot: int, alpha: int = 0xFF) -> int:
     return (rgb << 8) | alpha
 
 
-def label_positions(robots: Sequence[tuple[float, float, float]]) -> list[Point]:
+def label_positions(
+    robots: Sequence[tuple[float, float, float]], others: Sequence[Point] = ()
+) -> list[Point]:
     """Where each robot's label goes (robots as x, y, radius): beside it, away from the robots
-    near it, so that robots gathered at an object do not write their labels over each other."""
+    and the objects (`others`) near it, so that robots gathered at an object do not write
+    their labels over each other and the object's."""
     out: list[Point] = []
     for i, (x, y, radius) in enumerate(robots):
-        near = [
-            (ox, oy)
-            for j, (ox, oy, _) in enumerate(robots)
-            if j != i and math.hypot(ox - x, oy - y) < LABEL_NEIGHBOUR_M
-        ]
+        near = [(ox, oy) for j, (ox, oy, _) in enumerate(robots) if j != i] + list(others)
+        near = [p for p in near if math.hypot(p[0] - x, p[1] - y) < LABEL_NEIGHBOUR_M]
         dx = x - sum(p[0] for p in near) / len(near) if near else 0.0
         dy = y - sum(p[1] for p in near) / len(near) if near else 0.0
         norm = math.hypot(dx, dy)
@@ -174,6 +176,21 @@ def label_positions(robots: Sequence[tuple[float, float, float]]) -> list[Point]
         gap = radius + LABEL_GAP_M
         out.append((x + ux * gap, y + uy * gap))
     return out
+
+
+def label_text(robot: int, role: str, poses: Mapping[int, Point]) -> str:
+    """A robot's label: its id and role, or its id alone while another robot is close (the
+    body's colour still says the role), so that crowded robots' labels do not overlap."""
+    me = poses.get(robot)
+    crowded = me is not None and any(
+        math.dist(me, p) < CROWDED_M for r, p in poses.items() if r != robot
+    )
+    return str(robot) if crowded else f"{robot} {role}"
+
+
+def object_label_at(o: ObjectState) -> Point:
+    """Where an object's {k, v} label goes: above it, clear of its outline."""
+    return (o.pose[0], o.pose[1] + max(o.size_m) / 2 + LABEL_GAP_M)
 
 
 def deflection_color(ratio: float) -> tuple[int, int, int]:
