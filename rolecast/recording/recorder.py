@@ -132,22 +132,21 @@ def blueprint(
     robots: Sequence[int],
     *,
     arena_m: tuple[float, float] | None = None,
-    speed_mps_max: float = 0.5,
     utility: bool = False,
 ) -> Any:
     """The default layout: the arena beside the robots' speeds, the role timelines and the
     message log; side panels collapsed, the time cursor paused at the start."""
     import rerun.blueprint as rrb
 
-    plots = _plots(robots, speed_mps_max, utility)
+    plots = _plots(robots, utility)
     roles = rrb.StateTimelineView(
         contents=_each(robots, "role"), name=f"roles (each shown ≥ {MIN_ROLE_SHOWN_S:g} s)"
     )
     log = rrb.TextLogView(contents=_each(robots, "log"), name="messages")
     if len(robots) > PER_ROBOT_PLOTS_MAX:  # room for the legend and a lane per robot
         right = rrb.Vertical(rrb.Tabs(*plots), roles, log, row_shares=[4, 4, 2])
-    else:
-        right = rrb.Vertical(*plots, roles, log)
+    else:  # the plots tall enough for labelled ticks
+        right = rrb.Vertical(*plots, roles, log, row_shares=[3] * len(plots) + [3, 2])
     bounds = None
     if arena_m is not None:  # 2D views draw +y down; the arena is flipped into y <= 0
         (w, h), m = arena_m, ARENA_MARGIN_M
@@ -167,13 +166,13 @@ def _each(robots: Sequence[int], part: str) -> list[str]:
     return [f"/robots/{r}/{part}" for r in robots]  # no "*" in query expressions
 
 
-def _plots(robots: Sequence[int], speed_mps_max: float, utility: bool) -> list[Any]:
+def _plots(robots: Sequence[int], utility: bool) -> list[Any]:
     """Velocity plots, one a robot for small teams (the title names it; no legend over the
     line), else one with a legend naming each robot in its colour; utility likewise."""
     import rerun.blueprint as rrb
 
-    v = 1.15 * speed_mps_max  # a margin, so that no tick label is clipped at the edge
-    axis = rrb.ScalarAxis(range=(-v, v))
+    # No fixed ranges: one wide enough for every speed leaves a short plot a single labelled
+    # tick ("0"); rerun's own fit to the data labels several.
     legend = rrb.PlotLegend(corner="RightBottom")
     if len(robots) <= PER_ROBOT_PLOTS_MAX:
         hidden = rrb.PlotLegend(visible=False)
@@ -181,16 +180,13 @@ def _plots(robots: Sequence[int], speed_mps_max: float, utility: bool) -> list[A
             rrb.TimeSeriesView(
                 origin=f"/robots/{r}/velocity",
                 name=f"robot {r}: v [m/s]",
-                axis_y=axis,
                 plot_legend=hidden,
             )
             for r in robots
         ]
     else:
         velocity = _each(robots, "velocity")
-        plots = [
-            rrb.TimeSeriesView(contents=velocity, name="v [m/s]", axis_y=axis, plot_legend=legend)
-        ]
+        plots = [rrb.TimeSeriesView(contents=velocity, name="v [m/s]", plot_legend=legend)]
     if utility:
         mu = rrb.TimeSeriesView(
             contents=_each(robots, "utility"), name="utility μ", plot_legend=legend
@@ -349,7 +345,6 @@ class Recorder:
         layout = blueprint(
             robots,
             arena_m=snap.arena_m,
-            speed_mps_max=scene.speed_mps_max,
             utility=scene.has_utility,
         )
         self._rec.send_blueprint(layout)

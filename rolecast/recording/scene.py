@@ -81,7 +81,6 @@ class Scene:
     sensing_m: Mapping[int, float] = field(default_factory=dict)
     deflection_m_max: Mapping[int, float] = field(default_factory=dict)
     task: Binding | None = None
-    speed_mps_max: float = 0.5  # the fastest robot's: the velocity plots' range
 
     @property
     def has_utility(self) -> bool:
@@ -141,7 +140,6 @@ def scene_of(sc: Scenario) -> Scene:
         {r.id: sc.robot_type(r).sensing_radius_m for r in sc.robots},
         {r.id: sc.arm_of(r).deflection_m_max for r in sc.robots},
         TASKS.get(sc.task.kind) if sc.task is not None else None,
-        max((sc.robot_type(r).speed_mps_max for r in sc.robots), default=0.5),
     )
 
 
