@@ -141,7 +141,8 @@ def test_snapshot_names_a_missing_recording_in_one_line(tmp_path: Path) -> None:
 
 def test_ctrl_c_ends_the_server_the_browser_and_node(shots: dict[str, Shots]) -> None:
     cmd = [sys.executable, "-m", "rolecast.cli", "snapshot", str(shots["comm"].rrd)]
-    cli = subprocess.Popen([*cmd, "--at", "1", "--out", str(shots["comm"].rrd) + ".png"])
+    out = [*cmd, "--at", "1", "--out", str(shots["comm"].rrd) + ".png"]
+    cli = subprocess.Popen(out, stderr=subprocess.PIPE, text=True)
     me = psutil.Process(cli.pid)
     started: list[psutil.Process] = []
     try:
@@ -150,8 +151,9 @@ def test_ctrl_c_ends_the_server_the_browser_and_node(shots: dict[str, Shots]) ->
             started = me.children(recursive=True)
         assert cli.poll() is None, "the command ended before the browser started"
         cli.send_signal(signal.SIGINT)
-        cli.wait(timeout=30)
+        _, err = cli.communicate(timeout=30)
     finally:
         cli.kill()
+    assert cli.returncode == 130 and err.strip() == "error: snapshot interrupted", err
     alive = [p for p in started if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     assert not alive, [p.cmdline()[:2] for p in alive]

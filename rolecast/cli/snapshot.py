@@ -8,6 +8,8 @@ import typer
 
 from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, fail
 
+EXIT_INTERRUPTED = 130
+
 
 def register(app: typer.Typer) -> None:
     """Add the snapshot command to the root app."""
@@ -41,6 +43,8 @@ def snapshot(
         shots = take(path, list(zip(at, pngs, strict=True)), size_px=(width, height))
     except RecordingError as exc:
         fail(f"snapshot of {path}: {exc}", EXIT_FAILED)
+    except KeyboardInterrupt:  # the server, node and Chromium are ended by now
+        fail("snapshot interrupted", EXIT_INTERRUPTED)
     for shot in shots.shots:
         typer.echo(f"{shot.path} (t = {shot.t_s:g} s)")
     typer.echo(f"loaded in {shots.load_s:.1f} s")
