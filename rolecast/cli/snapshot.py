@@ -25,10 +25,12 @@ def shot_paths(out: Path, times: list[float]) -> list[Path]:
 
 def snapshot(
     path: Path = typer.Argument(..., help="A recording (.rrd)."),
-    at: list[float] = typer.Option(..., "--at", help="Sim time [s] of a screenshot (repeatable)."),
+    at: list[float] = typer.Option(
+        ..., "--at", help="Sim time of a screenshot, in seconds (repeatable)."
+    ),
     out: Path = typer.Option(Path("shot.png"), help="The PNG (one per --at: name-<t>.png)."),
-    width: int = typer.Option(1280, min=320, help="Window width [px]."),
-    height: int = typer.Option(720, min=240, help="Window height [px]."),
+    width: int = typer.Option(1280, min=320, help="Window width in pixels."),
+    height: int = typer.Option(720, min=240, help="Window height in pixels."),
 ) -> None:
     """Screenshot a recording as a user sees it: rerun's web viewer in headless Chromium."""
     from rolecast.recording.snapshot import snapshot as take
