@@ -15,6 +15,11 @@ if [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1 && [ "$(id -
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
     >/dev/null 2>&1 || echo "error: could not install chromium (apt-get)" >&2
 fi
+if ! command -v npm >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 \
+    && [ "$(id -u)" = 0 ]; then
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm) \
+    >/dev/null 2>&1 || echo "error: could not install nodejs and npm (apt-get)" >&2
+fi
 if [ ! -d tools/browser/node_modules/playwright-core ] && command -v npm >/dev/null 2>&1; then
   (cd tools/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund -s) \
     >/dev/null 2>&1 || echo "error: could not install playwright-core (npm)" >&2
