@@ -151,15 +151,7 @@ CHAOS = {
 }
 
 
-@pytest.mark.parametrize(("root", "index"), sorted(CHAOS))
-def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: int) -> None:
-    outcome = run_case(Case(root, index, "manipulation"), baseline=False)
-    what = f"{CHAOS[root, index]}: {outcome.case.replay()}"
-    assert not outcome.violations, (outcome.violations, what)
-    assert outcome.liveness == "ok", what
-
-
-GRASPS = {
+GRASPS = {  # safe now; (1, 90) and (2, 60) still time out without any fault (see README)
     (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
     (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
     (2, 31): "a grasp broke in a mixed team of six",
@@ -168,10 +160,10 @@ GRASPS = {
 }
 
 
-@pytest.mark.parametrize(("root", "index"), sorted(GRASPS))
-def test_no_grasp_breaks_in_chaos_cases_that_broke_one(root: int, index: int) -> None:
+@pytest.mark.parametrize(("root", "index"), sorted({**CHAOS, **GRASPS}))
+def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: int) -> None:
     outcome = run_case(Case(root, index, "manipulation"), baseline=False)
-    assert not outcome.violations, (
-        outcome.violations,
-        f"{GRASPS[root, index]}: {outcome.case.replay()}",
-    )
+    what = f"{CHAOS.get((root, index)) or GRASPS[root, index]}: {outcome.case.replay()}"
+    assert not outcome.violations, (outcome.violations, what)
+    if (root, index) in CHAOS:
+        assert outcome.liveness == "ok", what
