@@ -148,6 +148,8 @@ CHAOS = {
     (2, 109): "a robot killed before its turn to dock: the next in turn waited for it",
     (2, 750): "a robot paused while docked woke and was elected beside the leader",
     (3, 891): "a resigner that learnt of a loss elected itself while its heir took over",
+    (4, 2025): "the first leader killed at once: one elected by lowest id, one by the first rule",
+    (4, 2088): "a paused leader's lapsed claim came back beside the heir of its replacement",
 }
 
 

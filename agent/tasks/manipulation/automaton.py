@@ -133,8 +133,7 @@ def _with_distance(view: View, robot: int, d: float) -> Value:
 
 def _docked(view: View) -> list[tuple[int, float]]:
     """(robot, distance to the goal) of each robot known to have docked."""
-    flat = view.tuple_var("docked_d")
-    return [(int(flat[i]), float(flat[i + 1])) for i in range(0, len(flat), 2)]
+    return list(manip_failover.docked_distances(view).items())
 
 
 def _lost_ids(view: View) -> set[int]:

@@ -8,8 +8,9 @@ to it, and nothing else changes in the task:
 
 * The lead is *gone* when no surviving peer's latest broadcast says ``Lead`` or ``Wait`` (a
   robot in Wait may still confirm its offer, so it still holds the lead). A follower (or a
-  robot in Accept) that learns of a loss while the lead is gone takes Lead if it has the
-  lowest id among the survivors it knows (itself and the peers whose state it still holds),
+  robot in Accept) that learns of a loss while the lead is gone takes Lead if it is the best
+  placed of the survivors it knows (itself and the peers whose state it still holds): closest
+  to the goal as docked, lowest id on a tie, as the first leader is elected,
   with a term above every term it has seen; the others keep (or go back to) Follow.
 * A leader in Wait counts a loss as a pass: with nobody left to answer it returns to Lead.
   It confirmed nobody (a confirm is sent only when leaving Wait for Follow), so it is still
@@ -23,13 +24,15 @@ to it, and nothing else changes in the task:
 * Lead is held on a lease (`agent.engine`): a leader whose lease lapses — paused, cut off, or
   no longer hearing most of the team — returns to Follow at once (``lease_lapsed``), names no
   heir, and keeps its term. It takes the lead back (``lease_back``) once its lease runs again
-  if no peer leads or waits, and none has a higher term; a higher term seen meanwhile ends
-  that claim (``lapse_superseded``). Entering Lead by any edge needs a running lease, so a
-  robot that was declared lost leads again only after every robot it hears has heard it back.
+  if no peer leads or waits, and none has a higher term; a higher term seen meanwhile, or
+  another robot heard leading, ends that claim (``lapse_superseded``). Entering Lead by any
+  edge needs a running lease, so a robot that was declared lost leads again only after every
+  robot it hears has heard it back.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
@@ -58,10 +61,20 @@ def lead_gone(view: View) -> bool:
     return not any(holds_lead(s) and s.sender != lost for s in view.peers.values())
 
 
-def lowest_survivor(view: View) -> bool:
-    """This robot has the lowest id among the survivors it knows of."""
-    lost = _lost(view)
-    return view.robot <= min((r for r in view.peers if r != lost), default=view.robot)
+def docked_distances(view: View) -> dict[int, float]:
+    """Each robot known to have docked, with its distance to the goal (``docked_d``: robot,
+    distance, robot, distance, ...)."""
+    flat = view.tuple_var("docked_d")
+    return {int(flat[i]): float(flat[i + 1]) for i in range(0, len(flat), 2)}
+
+
+def best_survivor(view: View) -> bool:
+    """This robot is the survivor it knows of best placed to lead: closest to the goal as
+    docked, lowest id on a tie — the rule that elects the first leader, so that a robot still
+    electing the first leader and one replacing a leader lost meanwhile choose the same robot."""
+    lost, docked = _lost(view), docked_distances(view)
+    live = [r for r in (view.robot, *view.peers) if r != lost]
+    return min(live, key=lambda r: (docked.get(r, math.inf), r)) == view.robot
 
 
 def _handing_over(view: View) -> bool:
@@ -73,11 +86,11 @@ def _handing_over(view: View) -> bool:
 
 
 def _elect_me(view: View) -> bool:
-    return lead_gone(view) and lowest_survivor(view) and not _handing_over(view)
+    return lead_gone(view) and best_survivor(view) and not _handing_over(view)
 
 
 def _elect_other(view: View) -> bool:
-    return lead_gone(view) and not lowest_survivor(view)
+    return lead_gone(view) and not best_survivor(view)
 
 
 def _lead_in_place(view: View) -> bool:
@@ -129,8 +142,14 @@ def _lease_back(view: View) -> bool:
 
 
 def _superseded(view: View) -> bool:
+    """A lapsed claim ends once a higher term is seen, or another robot is heard to lead (or
+    wait, which only a leader enters): the team replaced this robot while it was not heard,
+    maybe with a lower term (it elected among those it still heard), and when that leader
+    hands the lead on, the old claim must not come back beside its heir."""
     term = view.int_var("term")
-    return bool(view.vars["lapsed"]) and any(s.term > term for s in view.peers.values())
+    return bool(view.vars["lapsed"]) and any(
+        s.term > term or s.role in HOLDS_LEAD for s in view.peers.values()
+    )
 
 
 def _claim_dropped(view: View) -> Mapping[str, Value]:
