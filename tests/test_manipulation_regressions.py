@@ -149,11 +149,14 @@ CHAOS = {
     (2, 750): "a robot paused while docked woke and was elected beside the leader",
     (3, 891): "a resigner that learnt of a loss elected itself while its heir took over",
     (4, 2025): "the first leader killed at once: one elected by lowest id, one by the first rule",
+    (4, 6834): "an implicit resigner took a teammate's loss for the last pass beside its heir",
+    (4, 9081): "a robot paused between its accept and the confirm led beside the one elected",
     (4, 2088): "a paused leader's lapsed claim came back beside the heir of its replacement",
 }
 
 
 GRASPS = {  # safe now; (1, 90) and (2, 60) still time out without any fault (see README)
+    (4, 6954): "survivors that disagreed on who had docked both took the lead (k = 3 left 2)",
     (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
     (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
     (2, 31): "a grasp broke in a mixed team of six",

@@ -162,12 +162,14 @@ def _all_docked(view: View) -> bool:
 
 def _first(view: View) -> int:
     """The robot closest to the goal (lowest id on a tie) among those docked, but for one
-    lost and not heard since (a robot only paused is heard again, and counts again)."""
+    lost and not heard since (a robot only paused is heard again, and counts again): then the
+    lowest id among the docked robots still heard, the rule by which the followers of a first
+    leader lost at once replace it (`failover`), so that both elect the same robot."""
     best = view.int_var("best")
     if best == view.robot or best in view.peers or best not in _lost_ids(view):
         return best
-    live = [(d, r) for r, d in _docked(view) if r == view.robot or r in view.peers]
-    return min(live)[1] if live else view.robot
+    live = [r for r, _ in _docked(view) if r == view.robot or r in view.peers]
+    return min(live) if live else view.robot
 
 
 def _elected(view: View) -> bool:
@@ -382,6 +384,15 @@ def _confirmed(view: View) -> bool:
     return _msg_term(view) == view.int_var("offered")
 
 
+def _confirmed_too_late(view: View) -> bool:
+    """The confirm of this robot's accept, but another robot than the confirming one leads
+    meanwhile: this robot was cut off or paused between its accept and the confirm, and the
+    team, having lost it, elected a leader (it would lead beside it until it saw that one)."""
+    sender = _sender(view)
+    others = (s for r, s in view.peers.items() if r != sender)
+    return _confirmed(view) and any(manip_failover.holds_lead(s) for s in others)
+
+
 LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
 
 
@@ -591,6 +602,8 @@ def _follow_edges() -> list[Edge]:
 
 def _accept_edges() -> list[Edge]:
     return [
+        Edge(ACCEPT, FOLLOW, X, priority=6, guard=_confirmed_too_late, receive="confirm",
+             name="confirmed_too_late"),
         Edge(ACCEPT, LEAD, X, priority=3, guard=_confirmed, receive="confirm", reset=_take_lead,
              name="confirmed"),
         Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),

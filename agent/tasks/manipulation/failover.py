@@ -8,13 +8,13 @@ to it, and nothing else changes in the task:
 
 * The lead is *gone* when no surviving peer's latest broadcast says ``Lead`` or ``Wait`` (a
   robot in Wait may still confirm its offer, so it still holds the lead). A follower (or a
-  robot in Accept) that learns of a loss while the lead is gone takes Lead if it is the best
-  placed of the survivors it knows (itself and the peers whose state it still holds): closest
-  to the goal as docked, lowest id on a tie, as the first leader is elected,
+  robot in Accept) that learns of a loss while the lead is gone takes Lead if it has the
+  lowest id among the survivors it knows (itself and the peers whose state it still holds),
   with a term above every term it has seen; the others keep (or go back to) Follow.
 * A leader in Wait counts a loss as a pass: with nobody left to answer it returns to Lead.
   It confirmed nobody (a confirm is sent only when leaving Wait for Follow), so it is still
-  the only holder, and any accept that arrives later is declined as before.
+  the only holder, and any accept that arrives later is declined as before. With implicit
+  communication nobody answers: only the loss of the named heir brings it back.
 * Robots whose views of the survivors differ may both take Lead. A leader that sees another
   robot lead a higher term, or the same term with a lower id, steps down to Follow, so the
   overlap ends within one state broadcast.
@@ -32,7 +32,6 @@ to it, and nothing else changes in the task:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
@@ -68,13 +67,12 @@ def docked_distances(view: View) -> dict[int, float]:
     return {int(flat[i]): float(flat[i + 1]) for i in range(0, len(flat), 2)}
 
 
-def best_survivor(view: View) -> bool:
-    """This robot is the survivor it knows of best placed to lead: closest to the goal as
-    docked, lowest id on a tie — the rule that elects the first leader, so that a robot still
-    electing the first leader and one replacing a leader lost meanwhile choose the same robot."""
-    lost, docked = _lost(view), docked_distances(view)
-    live = [r for r in (view.robot, *view.peers) if r != lost]
-    return min(live, key=lambda r: (docked.get(r, math.inf), r)) == view.robot
+def lowest_survivor(view: View) -> bool:
+    """This robot has the lowest id among the survivors it knows of (a rule that needs no
+    more knowledge than who survives: robots that missed a teammate's docked report, say
+    while it was cut off, would disagree on who is best placed)."""
+    lost = _lost(view)
+    return view.robot <= min((r for r in view.peers if r != lost), default=view.robot)
 
 
 def _handing_over(view: View) -> bool:
@@ -86,11 +84,11 @@ def _handing_over(view: View) -> bool:
 
 
 def _elect_me(view: View) -> bool:
-    return lead_gone(view) and best_survivor(view) and not _handing_over(view)
+    return lead_gone(view) and lowest_survivor(view) and not _handing_over(view)
 
 
 def _elect_other(view: View) -> bool:
-    return lead_gone(view) and not best_survivor(view)
+    return lead_gone(view) and not lowest_survivor(view)
 
 
 def _lead_in_place(view: View) -> bool:
@@ -117,12 +115,18 @@ def _outranking_term(view: View) -> Mapping[str, Value]:
     return {"term": max(s.term for s in view.peers.values() if s.role == LEAD)}
 
 
-def _last_answer(view: View) -> bool:
+def _taker_lost(view: View) -> bool:
+    """Nobody is left to take the lead this robot gives away: with explicit communication the
+    loss was the last answer awaited; with implicit, none is awaited and only the named heir
+    takes over by the arm, so only the heir's loss ends the wait (any other, counted as a
+    pass, would bring this robot back to Lead beside the heir taking over)."""
+    if view.params.get("comm") == "implicit":
+        return _lost(view) == view.int_var("heir")
     return view.int_var("n_pass") + 1 >= view.int_var("n_offer")
 
 
-def _not_last_answer(view: View) -> bool:
-    return not _last_answer(view)
+def _not_taker_lost(view: View) -> bool:
+    return not _taker_lost(view)
 
 
 def _count_as_pass(view: View) -> Mapping[str, Value]:
@@ -179,13 +183,13 @@ def edges() -> list[Edge]:
         Edge(LEAD, FOLLOW, R, priority=4, guard=_outranked, reset=_outranking_term,
              name="step_down"),
         Edge(LEAD, LEAD, S, priority=14, receive=lost, name="peer_lost_lead"),
-        Edge(WAIT, LEAD, R, priority=4, guard=_last_answer, receive=lost, name="taker_lost"),
+        Edge(WAIT, LEAD, R, priority=4, guard=_taker_lost, receive=lost, name="taker_lost"),
         Edge(LEAD, FOLLOW, R, priority=20, guard=lease_lapsed, reset=_lapsed,
              name="lease_lapsed"),
         Edge(FOLLOW, LEAD, R, priority=5, guard=_lease_back, reset=_claim_dropped,
              name="lease_back"),
         Edge(FOLLOW, FOLLOW, S, priority=16, guard=_superseded, reset=_claim_dropped,
              name="lapse_superseded"),
-        Edge(WAIT, WAIT, S, priority=13, guard=_not_last_answer, receive=lost, reset=_count_as_pass,
+        Edge(WAIT, WAIT, S, priority=13, guard=_not_taker_lost, receive=lost, reset=_count_as_pass,
              name="lost_pass"),
     ]  # fmt: skip
