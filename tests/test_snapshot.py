@@ -28,6 +28,7 @@ from rolecast.recording.scene import ROBOT_COLORS, ROLE_COLORS
 from rolecast.recording.snapshot import Snapshots, browser_problem, snapshot
 from rolecast.sim.world_run import RunOptions, run
 from scenarios import load_scenario
+from tests.children import sigint_as_at_a_terminal
 
 ROOT = Path(__file__).resolve().parents[1]
 COMM = ROOT / "scenarios" / "manipulation" / "comm-failure.toml"
@@ -142,7 +143,9 @@ def test_snapshot_names_a_missing_recording_in_one_line(tmp_path: Path) -> None:
 def test_ctrl_c_ends_the_server_the_browser_and_node(shots: dict[str, Shots]) -> None:
     cmd = [sys.executable, "-m", "rolecast.cli", "snapshot", str(shots["comm"].rrd)]
     out = [*cmd, "--at", "1", "--out", str(shots["comm"].rrd) + ".png"]
-    cli = subprocess.Popen(out, stderr=subprocess.PIPE, text=True)
+    cli = subprocess.Popen(
+        out, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_as_at_a_terminal
+    )
     me = psutil.Process(cli.pid)
     started: list[psutil.Process] = []
     try:

@@ -28,6 +28,7 @@ from agent.liveness import heartbeat_deadline_s
 from rolecast.sim.world_run import RunOptions, run_file
 from rolecast.team.compose import resolved
 from rolecast.team.launcher import Supervisor, Team, TeamOptions, endpoint, run_team
+from tests.children import sigint_as_at_a_terminal
 from wire.bus import state_key
 from wire.messages import Event, State
 from wire.team import REPORT_PEER_LOST, trace_key
@@ -231,7 +232,11 @@ class Launcher:
     def __init__(self, *args: str) -> None:
         argv = [sys.executable, "-m", "rolecast.cli", "team", "up", str(COMM), *args]
         self.proc = subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            preexec_fn=sigint_as_at_a_terminal,
         )
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
