@@ -155,7 +155,7 @@ CHAOS = {
 }
 
 
-GRASPS = {  # safe now; (1, 90) and (2, 60) still time out without any fault (see README)
+SAFE_ONLY = {  # safe now, not all finishing: (1, 90), (2, 60) time out fault-free; (4, 6954) exempt
     (4, 6954): "survivors that disagreed on who had docked both took the lead (k = 3 left 2)",
     (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
     (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
@@ -165,10 +165,10 @@ GRASPS = {  # safe now; (1, 90) and (2, 60) still time out without any fault (se
 }
 
 
-@pytest.mark.parametrize(("root", "index"), sorted({**CHAOS, **GRASPS}))
+@pytest.mark.parametrize(("root", "index"), sorted({**CHAOS, **SAFE_ONLY}))
 def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: int) -> None:
     outcome = run_case(Case(root, index, "manipulation"), baseline=False)
-    what = f"{CHAOS.get((root, index)) or GRASPS[root, index]}: {outcome.case.replay()}"
+    what = f"{CHAOS.get((root, index)) or SAFE_ONLY[root, index]}: {outcome.case.replay()}"
     assert not outcome.violations, (outcome.violations, what)
     if (root, index) in CHAOS:
         assert outcome.liveness == "ok", what
