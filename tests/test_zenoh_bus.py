@@ -266,18 +266,23 @@ async def test_malformed_and_oversize_payloads_are_dropped_and_counted(net: Net)
     got: list[object] = []
     a.subscribe(state_key(TEAM, "*"), lambda key, msg: got.append(msg))
     await warm_up(b, state_key(TEAM, 1), got)
-    before = a.stats
     key = state_key(TEAM, 1)
-    b.publish_bytes(key, b"\xc1 not msgpack")
-    b.publish_bytes(key, msgpack.packb(["no-such-type", 1, 2, 3]))
-    b.publish_bytes(key, b"\x90" * (SIZE_MAX_BYTES + 1))
-    # Re-sent: the oversize payload fills the sender's queue for a moment, and congestion
-    # control DROP then drops rather than waits, as it should.
+    bad = [b"\xc1 not msgpack", msgpack.packb(["no-such-type", 1, 2, 3]), b"\x90" * (SIZE_MAX_BYTES + 1)]
+    for payload in bad:
+        # Re-sent until it arrives: a payload may fill the sender's queue for a moment, and
+        # congestion control DROP then drops rather than waits, as it should.
+        errors = a.stats.decode_errors
+        b.publish_bytes(key, payload)
+        await until(
+            lambda: a.stats.decode_errors > errors, poke=lambda: b.publish_bytes(key, payload)
+        )
+    before = a.stats
     await until(lambda: bool(got), poke=lambda: b.publish(key, state(1)))
     after = a.stats
     assert got and all(msg == state(1) for msg in got)
-    assert after.decode_errors - before.decode_errors == 3
     assert after.decoded - before.decoded == len(got)
+    # Every frame that arrived was either decoded or counted as an error, none handed on.
+    assert after.decoded + after.decode_errors == after.received
     assert after.handler_errors == 0
 
 
