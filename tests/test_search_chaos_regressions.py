@@ -136,3 +136,21 @@ def test_a_hold_overtaken_by_the_next_go_does_not_stop_a_carrier() -> None:
     assert _unsafe(wr) == [] and wr.summary["completed"]
     trace = wr.bench.trace.transitions
     assert not [t for t in trace if t.robot == 2 and t.reason == "hold" and t.t_s > 68.0]
+
+
+def test_a_leader_whose_reclaim_a_partition_held_back_is_learnt_from_its_offer() -> None:
+    """4:8905: robot 2, the arbiter of object 1, is paused and lost; robot 1 leads object 1
+    and re-registers with the new arbiter, robot 3, but a partition of everyone holds the
+    ``reclaim`` back past robot 3's grace. Robot 2, back, claimed object 1 and robot 3, its
+    table empty, granted it: two leaders, deadlocked. Robot 1's offers, heard once the
+    partition heals, now restore robot 3's row first: robot 2 is told "taken" and joins."""
+    wr, _ = _replay(4, 8905)
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    roles = _log(wr).roles
+    leaders = {r for _, r, (mode, obj, _) in roles if obj == 1 and mode == "AttachLead"}
+    assert leaders == {1}
+    trace = wr.bench.trace.transitions
+    heal_s = 12.63
+    assert any(t.robot == 3 and t.reason == "hear_offer" and t.t_s > heal_s for t in trace)
+    joined = [t_s for t_s, r, (mode, obj, lead) in roles if r == 2 and (obj, lead) == (1, 1)]
+    assert [t_s for t_s in joined if t_s > heal_s]  # it joined robot 1 once back

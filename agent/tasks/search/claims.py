@@ -571,7 +571,12 @@ def _may_volunteer(view: View) -> bool:
 
 
 def hear_offer(view: View) -> Assign:
-    """Track the own leader's open slots; volunteer when μ_new − μ_cur > τ."""
+    """Track the own leader's open slots; volunteer when μ_new − μ_cur > τ. An arbiter by
+    failover also learns the leader from the offer (`registered_by_offer`)."""
+    return {**registered_by_offer(view), **_answer_offer(view)}
+
+
+def _answer_offer(view: View) -> Assign:
     j, m = int(md(view, "j")), int(md(view, "m"))
     if j == view.int_var("obj"):
         if sender(view) == view.int_var("leader") and role(view) != LEAD:
@@ -584,6 +589,29 @@ def hear_offer(view: View) -> Assign:
     if bid - current_utility(view) <= cfg(view).tau:
         return {}
     return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
+
+
+def registered_by_offer(view: View) -> Assign:
+    """An offer tells an arbiter by failover who leads the object: record it, as `register`
+    records a ``reclaim``, when the table names no leader.
+
+    A leader re-registers with its new arbiter by a reliable ``reclaim``, but a partition
+    over the failover can hold that back for longer than the new arbiter's grace; a table
+    that lacks the leader then grants the object to a second one. A leader that recruits
+    broadcasts its offer every offer period, with its lead term (so that its later
+    ``unclaim`` matches the row): the first offer heard after the partition heals restores
+    the row. Only after a failover (``team[j % n]`` is not this robot) is the table known to
+    lack rows; the object's own arbiter learns of every leader from the claim it granted.
+    """
+    assert view.msg is not None
+    j, t = int(md(view, "j")), view.msg.data.get("t")
+    team = cfg(view).team
+    if t is None or team[j % len(team)] == view.robot or arbiter(view, j) != view.robot:
+        return {}
+    if table_leader(view, j) != NO_OBJECT:
+        return {}
+    row = (float(j), float(sender(view)), float(t))
+    return {"claims": (*view.tuple_var("claims"), *row)}
 
 
 def send_volunteer(view: View) -> list[Outgoing]:

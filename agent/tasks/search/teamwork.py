@@ -231,7 +231,8 @@ def offered(view: View) -> Assign:
 
 def offer(view: View) -> list[Outgoing]:
     """Broadcast the role on offer (not reliably: it repeats every offer period)."""
-    return [msg("offer", BROADCAST, object_data(view, open_slots(view)), reliable=False)]
+    data = {**object_data(view, open_slots(view)), "t": view.int_var("lead_term")}
+    return [msg("offer", BROADCAST, data, reliable=False)]
 
 
 def bid(view: View) -> Assign:
