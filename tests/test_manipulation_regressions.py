@@ -39,6 +39,7 @@ import pytest
 
 from agent.automaton.model import View
 from agent.tasks import manipulation
+from agent.tasks.manipulation import flows
 from agent.tasks.manipulation.automaton import _implicit_take
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
 from rolecast.chaos import faults as fl
@@ -152,6 +153,9 @@ CHAOS = {
     (4, 6834): "an implicit resigner took a teammate's loss for the last pass beside its heir",
     (4, 9081): "a robot paused between its accept and the confirm led beside the one elected",
     (4, 2088): "a paused leader's lapsed claim came back beside the heir of its replacement",
+    (4, 2700): "a front follower caught on an obstacle the leader could not sense: dragged off",
+    (4, 3774): "a rear follower pinned at an obstacle while the leader pulled the box away",
+    (4, 8238): "a follower held back at an obstacle while the leader pulled: its grasp broke",
 }
 
 
@@ -172,3 +176,23 @@ def test_chaos_cases_are_safe_and_finish_once_the_faults_heal(root: int, index: 
     assert not outcome.violations, (outcome.violations, what)
     if (root, index) in CHAOS:
         assert outcome.liveness == "ok", what
+
+
+def test_a_leader_slows_then_stops_as_a_followers_arm_nears_its_limit() -> None:
+    """`flows.team_throttle`: full speed below LEAD_SLOW of a follower's breaking deflection,
+    none from ARM_SOFT (where the follower's own reflex begins); read from the peers' states."""
+    arm_max = {1: 0.1, 2: 0.1, 3: 0.2}
+
+    def keep(deflections: dict[int, float]) -> float:
+        view = View(1, {"arm_max_m": arm_max}, Random(0))
+        view.peers = {
+            p: State(p, 1, 5.0, FOLLOW, 1, data={"ax": d, "ay": 0.0})
+            for p, d in deflections.items()
+        }
+        return flows.team_throttle(view)
+
+    assert keep({2: 0.03, 3: 0.05}) == 1.0  # 0.3 and 0.25 of their limits
+    assert keep({2: 0.03, 3: 0.15}) == pytest.approx(0.0)  # robot 3 at 0.75 of its 0.2 m
+    half = (flows.LEAD_SLOW + flows.ARM_SOFT) / 2
+    assert keep({2: half * 0.1, 3: 0.0}) == pytest.approx(0.5)
+    assert keep({}) == 1.0 and keep({2: 0.2}) == 0.0

@@ -267,7 +267,11 @@ async def test_malformed_and_oversize_payloads_are_dropped_and_counted(net: Net)
     a.subscribe(state_key(TEAM, "*"), lambda key, msg: got.append(msg))
     await warm_up(b, state_key(TEAM, 1), got)
     key = state_key(TEAM, 1)
-    bad = [b"\xc1 not msgpack", msgpack.packb(["no-such-type", 1, 2, 3]), b"\x90" * (SIZE_MAX_BYTES + 1)]
+    bad = [
+        b"\xc1 not msgpack",
+        msgpack.packb(["no-such-type", 1, 2, 3]),
+        b"\x90" * (SIZE_MAX_BYTES + 1),
+    ]
     for payload in bad:
         # Re-sent until it arrives: a payload may fill the sender's queue for a moment, and
         # congestion control DROP then drops rather than waits, as it should.

@@ -44,8 +44,16 @@ def relieve(view: View, act: Actuation) -> Actuation:
 
 
 def lead_flow(view: View) -> Actuation:
-    """Lead, within the arm's reach."""
-    return relieve(view, f.lead_flow(view))
+    """Lead, within the arm's reach, its own and its followers' (`flows.team_throttle`: a
+    leader slows, then stops, as a follower's arm nears its limit; held back for
+    ``wedge_s_max`` it counts as wedged and backs the formation up, as it would at an
+    obstacle). A backup is not slowed: it is what frees the follower."""
+    act = f.lead_flow(view)
+    if view.vars["reason"] != "backup":
+        keep = f.team_throttle(view)
+        if keep < 1.0:
+            act = Actuation((keep * act.u[0], keep * act.u[1], keep * act.u[2]), act.grasp)
+    return relieve(view, act)
 
 
 def follow_flow(view: View) -> Actuation:
@@ -64,9 +72,11 @@ def hold_flow(view: View) -> Actuation:
 
 
 def _relief(view: View) -> tuple[float, float, float]:
-    """A command that moves the latch point towards the anchor at RELIEVE_GAIN x deflection."""
+    """A command that moves the latch point with the anchor, and towards it at RELIEVE_GAIN x
+    deflection (so the deflection decays even while the box moves away)."""
     obs = f.obs_of(view)
-    tx, ty = RELIEVE_GAIN * obs.arm[0], RELIEVE_GAIN * obs.arm[1]  # body frame
+    ax, ay = _anchor_velocity(view)
+    tx, ty = ax + RELIEVE_GAIN * obs.arm[0], ay + RELIEVE_GAIN * obs.arm[1]  # body frame
     speed = 1.5 * float(f.p(view, "speed_mps"))
     if f.holonomic(view):
         ux, uy = limit_norm(*to_world(obs.pose, tx, ty), speed)
@@ -83,3 +93,19 @@ def _latch(view: View) -> Point:
     fx, fy = f.latch_dir(view)
     reach = float(view.params["reach_m"][view.robot])
     return reach * fx, reach * fy
+
+
+def _anchor_velocity(view: View) -> Point:
+    """The anchor's velocity, in the body frame: the latch point's own plus the arm's rate.
+
+    The arm's rate (``obs.arm[2:]``) is the deflection's derivative in the turning body frame;
+    the latch point at l moves at v + omega x l, and the frame's turn adds omega x d.
+    """
+    obs = f.obs_of(view)
+    th = obs.pose[2]
+    c, s = math.cos(th), math.sin(th)
+    vx, vy = c * obs.vel[0] + s * obs.vel[1], -s * obs.vel[0] + c * obs.vel[1]
+    omega = obs.vel[2]
+    lx, ly = _latch(view)
+    dx, dy, rx, ry = obs.arm
+    return vx - omega * ly + rx - omega * dy, vy + omega * lx + ry + omega * dx

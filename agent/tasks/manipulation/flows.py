@@ -77,6 +77,7 @@ DEFAULTS: Mapping[str, Any] = {
 EVIDENCE_DT_S = 0.25  # the most time one step adds to an evidence timer (`evidence`)
 ARM_SOFT = 0.75  # of the arm's breaking deflection: its reflex begins (`arm`)
 ARM_HARD = 0.95  # of the arm's breaking deflection: its reflex alone drives
+LEAD_SLOW = 0.55  # of a follower's breaking deflection: its leader slows (`team_throttle`)
 
 
 def p(view: View, name: str) -> Any:
@@ -232,6 +233,32 @@ def lateral_gain(view: View) -> float:
     breaks (`tests/test_manipulation_regressions.py`).
     """
     return float(p(view, "arm_gain_lateral")) * latch_dir(view)[0]
+
+
+def team_strain(view: View) -> float:
+    """The largest arm strain among the peers, by their latest states (``ax``, ``ay``)."""
+    arm_max = view.params.get("arm_max_m")
+    if arm_max is None:
+        return 0.0
+    worst = 0.0
+    for peer, st in view.peers.items():
+        ax, ay, limit = st.data.get("ax"), st.data.get("ay"), arm_max.get(peer)
+        if isinstance(ax, float) and isinstance(ay, float) and limit:
+            worst = max(worst, math.hypot(ax, ay) / float(limit))
+    return worst
+
+
+def team_throttle(view: View) -> float:
+    """The share of its speed a leader keeps: 1 while every peer's arm is below ``LEAD_SLOW``
+    of its limit, falling to 0 at ``ARM_SOFT``, where the follower's own reflex begins.
+
+    A follower held back (by an obstacle only it senses, or a turn it cannot make) would
+    otherwise be dragged until its grasp breaks: its reflex alone cannot free it when the
+    obstacle is where its latch must go. The leader learns the strain from the follower's
+    state (10 Hz); stopping before the reflex begins leaves the box's momentum and the
+    state's delay the reflex's margin."""
+    strain = team_strain(view)
+    return min(1.0, max(0.0, (ARM_SOFT - strain) / (ARM_SOFT - LEAD_SLOW)))
 
 
 def arm_strain(view: View) -> float:
@@ -580,13 +607,16 @@ def cannot_turn_in_time(view: View) -> bool:
 
 
 def wedged(view: View) -> bool:
-    """The robot drives but hardly moves (a leader pressed against something, or boxed in):
+    """The robot drives but hardly moves (a leader pressed against something, or boxed in, or
+    held back by a follower's strained arm, `team_throttle`):
     speeds compared, a holonomic robot's command being a world-frame (vx, vy), a unicycle's
     a forward speed; or a unicycle turns on the spot but hardly turns (the formation holds
     it); or its arm is strained past ``ARM_SOFT`` and it hardly moves (the box holds it back,
     and the arm's reflex, `agent.tasks.manipulation.arm`, has taken over its command)."""
     obs, u = obs_of(view), view.cmd
     if arm_strain(view) > ARM_SOFT and math.hypot(obs.vel[0], obs.vel[1]) < 0.02:
+        return True
+    if team_throttle(view) < 0.5:  # a follower's arm holds the formation back
         return True
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
     if v_cmd > 0.05:
