@@ -78,6 +78,7 @@ from typing import Any, Literal, Self, TypeVar, cast, get_args
 
 import zenoh
 
+from wire.access import Credentials
 from wire.body import Command, Observation
 from wire.bus import Handler, Subscription
 from wire.codec import SIZE_MAX_BYTES, DecodeError, WireMessage, decode, encode
@@ -118,7 +119,9 @@ class ZenohSettings:
 
     `connect_timeout_ms` is how long a client's open waits for a router (-1: forever); a peer
     never waits for its connect endpoints, it retries them in the background. `config_file`
-    is a Zenoh json5 file whose settings override these.
+    is a Zenoh json5 file whose settings override these. With `credentials` (a secured team,
+    ``wire.access``) every link is mutually authenticated TLS, the only protocol allowed, and
+    Zenoh's access control applies the team's rules; endpoints are then ``tls/...``.
     """
 
     mode: Mode = "peer"
@@ -127,6 +130,7 @@ class ZenohSettings:
     multicast_scouting: bool = False
     connect_timeout_ms: int = CONNECT_TIMEOUT_MS
     config_file: str | None = None
+    credentials: Credentials | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in get_args(Mode):
@@ -169,7 +173,34 @@ def _our_keys(settings: ZenohSettings) -> list[tuple[str, object]]:
         ("scouting/gossip/enabled", True),  # peers learn each other's endpoints through any one
         ("transport/unicast/qos/enabled", True),  # per-priority queues: the lanes depend on it
         ("transport/link/rx/max_message_size", RX_MESSAGE_MAX_BYTES),
+        *_secure_keys(settings.credentials),
     ]
+
+
+def _secure_keys(credentials: Credentials | None) -> list[tuple[str, object]]:
+    """The keys of a secured team's process: mTLS on every link, TLS only, the team's rules."""
+    if credentials is None:
+        return []
+    return [
+        ("transport/link/tls", credentials.tls()),
+        ("transport/link/protocols", ["tls"]),  # no plain link, whatever an endpoint says
+        ("access_control", json.loads(credentials.access_control)),
+    ]
+
+
+def secure_endpoints(settings: ZenohSettings, credentials: Credentials) -> ZenohSettings:
+    """`settings` with `credentials`, every ``tcp/`` endpoint as the ``tls/`` one on the same
+    host and port (the only protocol a secured team's link may use)."""
+
+    def tls(endpoints: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(re.sub(r"^tcp/", "tls/", e) for e in endpoints)
+
+    return dataclasses.replace(
+        settings,
+        listen=tls(settings.listen),
+        connect=tls(settings.connect),
+        credentials=credentials,
+    )
 
 
 def make_config(settings: ZenohSettings) -> zenoh.Config:
@@ -736,10 +767,17 @@ async def process_bus(
 
 
 async def run_router(
-    listen: Sequence[str], *, connect: Sequence[str] = (), config_file: str | None = None
+    listen: Sequence[str],
+    *,
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    credentials: Credentials | None = None,
 ) -> ZenohRouter:
-    """Start a router listening on `listen` (and meshing with routers at `connect`)."""
+    """Start a router listening on `listen` (and meshing with routers at `connect`); with
+    `credentials`, a secured team's router (TLS endpoints, the team's rules)."""
     settings = ZenohSettings(
         mode="router", listen=tuple(listen), connect=tuple(connect), config_file=config_file
     )
+    if credentials is not None:
+        settings = secure_endpoints(settings, credentials)
     return ZenohRouter(await _open_session(settings), settings)

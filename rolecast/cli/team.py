@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shlex
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -42,6 +43,15 @@ CONNECT_HELP = "Endpoint to connect to (repeatable), e.g. tcp/HOST:7447."
 MODE_HELP = "Zenoh mode: peer (default) or client (of a router)."
 RECORD_HELP = "Write this process's part of the run's rerun recording (.rrd) here."
 RECORDING_ID_HELP = "The run's recording id, the same in every process (default: from team, seed)."
+KEYS_HELP = (
+    "A secured team's keys directory (rolecast team keys): TLS with mutual authentication on "
+    "every link, and the team's access rules; tcp/ endpoints are taken as tls/."
+)
+KEYS_ENV = "ROLECAST_KEYS"
+OPEN_WARNING = (
+    "warning: this team is open (unauthenticated): anyone who reaches its endpoints can "
+    "publish on its keys; --keys DIR (or team up --secure) secures it"
+)
 CUT_HELP = (
     "Cut the link between robots A and B, both ways, over sim seconds [T0, T1): A-B@T0:T1 "
     "(repeatable; T1 may be inf)."
@@ -54,6 +64,11 @@ def register(root: typer.Typer) -> None:
     root.command("world")(world)
     root.command("router")(router)
     root.add_typer(app, name="team")
+
+
+def keys_option() -> Any:
+    """The --keys option of robot, world and router (also from $ROLECAST_KEYS)."""
+    return typer.Option(None, "--keys", envvar=KEYS_ENV, help=KEYS_HELP)
 
 
 def _ids(text: str | None, option: str) -> tuple[int, ...] | None:
@@ -76,14 +91,31 @@ def _cuts(texts: list[str]) -> tuple[Cut, ...]:
         fail(str(exc), EXIT_BAD_INPUT)
 
 
-def _settings(mode: str, listen: list[str], connect: list[str]) -> Any:
-    from wire.zenoh_bus import ZenohConfigError, ZenohSettings, settings_from_env
+def _settings(
+    mode: str, listen: list[str], connect: list[str], keys: Path | None = None, member: str = ""
+) -> Any:
+    """The process's Zenoh settings; with `keys`, `member`'s credentials (exit 2, one line, on
+    a bad endpoint or keys directory). Without, one warning line that the team is open."""
+    from wire.access import KeysError, load_credentials
+    from wire.zenoh_bus import ZenohConfigError, ZenohSettings, secure_endpoints, settings_from_env
 
     try:
         base = ZenohSettings(mode=mode, listen=tuple(listen), connect=tuple(connect))  # type: ignore[arg-type]
-        return settings_from_env(base)
-    except ZenohConfigError as exc:
+        settings = settings_from_env(base)
+        if keys is None:
+            _warn_open()
+            return settings
+        return secure_endpoints(settings, load_credentials(keys, member))
+    except (ZenohConfigError, KeysError) as exc:
         fail(str(exc), EXIT_BAD_INPUT)
+
+
+def _warn_open() -> None:
+    """One line on an open team's process, unless `team up` (which says it once) started it."""
+    from rolecast.team.launcher import PARENT_ENV
+
+    if not os.environ.get(PARENT_ENV):
+        typer.echo(OPEN_WARNING, err=True)
 
 
 def robot(
@@ -116,6 +148,7 @@ def robot(
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
+    keys: Path | None = keys_option(),
 ) -> None:
     """Run one robot: its role engine, stepped on the world's observations, over Zenoh."""
     from agent.main import configure_logging
@@ -126,7 +159,8 @@ def robot(
     die_with_parent()
     configure_logging(logging.INFO if verbose else logging.WARNING)
     cuts = _cuts(cut)
-    settings = _settings(mode, [] if mode == "client" else listen, connect)
+    member = f"robot-{robot_id}"
+    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, member)
     opts = RunOptions(seed=seed, loss_p=loss, comm=comm.value if comm else None)
     code = guard(
         lambda: team_compose.robot(
@@ -161,6 +195,7 @@ def world(
     ),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
+    keys: Path | None = keys_option(),
 ) -> None:
     """Run the world: physics paced at rtf x wall clock; print the run's summary at the end."""
     from agent.main import configure_logging
@@ -170,7 +205,7 @@ def world(
 
     die_with_parent()
     configure_logging(logging.INFO)
-    settings = _settings(mode, [] if mode == "client" else listen, connect)
+    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, "world")
     opts = RunOptions(
         seed=seed, loss_p=loss, comm=comm.value if comm else None, duration_s_max=duration
     )
@@ -190,6 +225,7 @@ def world(
 def router(
     listen: list[str] = typer.Option([ROUTER_LISTEN], help=LISTEN_HELP),
     connect: list[str] = typer.Option([], help="Other routers to mesh with."),
+    keys: Path | None = keys_option(),
 ) -> None:
     """Run a Zenoh router (for teams across hosts) until SIGTERM or Ctrl-C."""
     import asyncio
@@ -198,7 +234,8 @@ def router(
     from rolecast.team.router import serve
 
     die_with_parent()
-    guard(lambda: asyncio.run(serve(listen, connect)))
+    settings = _settings("router", listen, connect, keys, "router")
+    guard(lambda: asyncio.run(serve(settings)))
 
 
 @app.command("up")
@@ -228,6 +265,14 @@ def team_up(
         help="Run robots this much below the world's CPU priority.",
     ),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
+    secure: bool = typer.Option(
+        False,
+        help="Secure the team: keys made in a temporary directory (or --keys), mTLS, "
+        "access control.",
+    ),
+    keys: Path | None = typer.Option(
+        None, help="Secure the team with this keys directory (rolecast team keys)."
+    ),
 ) -> None:
     """Start world and robots as separate processes, print the summary, tear them down."""
     from rolecast.team.compose import check_cuts, resolved
@@ -237,13 +282,19 @@ def team_up(
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
         duration, timeout, record=record, robot_nice=robot_nice, cuts=cuts,
+        secure=secure or keys is not None, keys=keys,
     )  # fmt: skip
     sc = guard(lambda: resolved(scenario, seed))
     ids = sorted(r.id for r in sc.robots)
     guard(lambda: check_cuts(cuts, ids[:robots] if robots else ids, scenario))
+    if keys is not None:
+        _check_team_keys(keys, sc.team, ids, scenario)
 
     def say(line: str) -> None:
         typer.echo(f"team: {line}", err=True)
+
+    if not opts.secure:
+        typer.echo(f"team: {OPEN_WARNING}", err=True)
 
     try:
         summary = run_team(opts, ids, duration or sc.duration_s_max, say)
@@ -256,6 +307,46 @@ def team_up(
         argv += [arg for c in cuts for arg in ("--cut", c.arg())]
         typer.echo(f"run failed; reproduce with: {shlex.join(argv)}", err=True)
         raise typer.Exit(EXIT_FAILED)
+
+
+def _check_team_keys(keys: Path, team: str, ids: list[int], scenario: Path) -> None:
+    """Exit 2 with one line unless `keys` holds every member's keys for the scenario's team."""
+    from wire.access import ROUTER, WORLD, KeysError, check_team, load_credentials, robot_member
+
+    try:
+        for member in [*(robot_member(i) for i in ids), WORLD, ROUTER]:
+            check_team(load_credentials(keys, member), team, scenario)
+    except KeysError as exc:
+        fail(str(exc), EXIT_BAD_INPUT)
+
+
+@app.command("keys")
+def team_keys(
+    scenario: Path = typer.Argument(..., help="The scenario file (its team and robots)."),
+    out: Path = typer.Option(..., "--out", help="The directory to write the keys to."),
+) -> None:
+    """Make a secured team's keys: a CA, and a key and certificate per robot, world, router."""
+    from rolecast.team.keys import KeysFailure, check_writable, make_keys
+
+    team, ids = guard(lambda: _team_of(scenario))
+    problem = check_writable(out)
+    if problem is not None:
+        fail(problem, EXIT_BAD_INPUT)
+    try:
+        names = make_keys(out, team, ids)
+    except KeysFailure as exc:
+        fail(str(exc), EXIT_FAILED)
+    except OSError as exc:
+        fail(f"--out: cannot write {out}: {exc.strerror or exc}", EXIT_BAD_INPUT)
+    typer.echo(f"team {team!r}: a CA and keys for {', '.join(names)} in {out}")
+
+
+def _team_of(scenario: Path) -> tuple[str, list[int]]:
+    """The scenario's team and robot ids."""
+    from rolecast.team.compose import resolved
+
+    sc = resolved(scenario, 1)
+    return sc.team, sorted(r.id for r in sc.robots)
 
 
 def _print(summary: dict[str, Any], as_json: bool) -> None:

@@ -43,6 +43,7 @@ from rolecast.tasks.registry import binding_for
 from rolecast.team.summary import Collector, summarize
 from scenarios import load_scenario, resolve_scenario
 from scenarios.schema import Scenario
+from wire.access import check_team
 from wire.zenoh_bus import ZenohSettings
 from world.process import TickHook, WorldConfig, run_world
 from world.sim import WorldSim
@@ -134,6 +135,12 @@ def resolved(path: Path, seed: int) -> Scenario:
     return resolve_scenario(load_scenario(path), child_seed(seed, "world"), str(path))
 
 
+def _check_keys(settings: ZenohSettings, sc: Scenario, path: Path) -> None:
+    """KeysError (one line) if the process holds keys made for another team."""
+    if settings.credentials is not None:
+        check_team(settings.credentials, sc.team, path)
+
+
 def team_ids(path: Path, seed: int) -> list[int]:
     """The robot ids of the scenario, in order."""
     return sorted(r.id for r in resolved(path, seed).robots)
@@ -160,6 +167,7 @@ def robot(
     same pid): it never returns, and the robot runs without the scenario loader in memory.
     """
     sc = resolved(path, opts.seed)
+    _check_keys(settings, sc, path)
     binding = binding_for(sc)
     specs = binding.specs(sc, opts)
     if robot_id not in specs:
@@ -194,6 +202,7 @@ def world(
     """Run the world process to the end; the run's summary (as `rolecast run` prints it)."""
     sim = WorldSim(load_scenario(path), child_seed(opts.seed, "world"))
     sc = sim.scenario
+    _check_keys(settings, sc, path)
     binding = binding_for(sc)
     # Never stepped: they mirror each robot's reported mode and binding.mirrored variables.
     replicas = binding.engines(sc, opts)

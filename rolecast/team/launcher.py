@@ -24,6 +24,11 @@ to whatever is left, and every child is reaped. A robot that crashes mid-run is 
 the team goes on without it (its peers detect the loss, as they would on a real team); a world
 or router that dies ends the run.
 
+*Security* (``secure``): the launcher makes the team's keys (``rolecast.team.keys``) in the
+run's temporary directory, removed at the end, or takes them from ``keys``; every child gets
+``--keys`` and every endpoint is TLS (``wire.access``: mutual authentication on every link,
+Zenoh's access control in every process).
+
 *Recording* (``record``): the launcher chooses one recording id and gives every child its part
 (``rolecast.recording.team``); after the teardown, when every child has flushed its part and
 ended, it merges the parts into the one file asked for.
@@ -77,9 +82,9 @@ class TeamFailure(RuntimeError):
     """The team could not run to the end (a child failed, a timeout)."""
 
 
-def endpoint(port: int) -> str:
-    """A TCP endpoint on the loopback interface."""
-    return f"tcp/127.0.0.1:{port}"
+def endpoint(port: int, scheme: str = "tcp") -> str:
+    """A TCP (or, with `scheme` "tls", TLS) endpoint on the loopback interface."""
+    return f"{scheme}/127.0.0.1:{port}"
 
 
 def die_with_parent() -> None:
@@ -225,6 +230,8 @@ class TeamOptions:
     robot_nice: int = ROBOT_NICE  # robots run this much below the world's CPU priority
     cuts: tuple[Cut, ...] = ()  # links cut between two robots over a sim-time window
     log: Path | None = None  # the children's output (default: the launcher's stderr)
+    secure: bool = False  # mTLS and access control (keys made for the run unless `keys`)
+    keys: Path | None = None  # a keys directory (rolecast team keys); implies secure
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -237,6 +244,7 @@ class Team:
 
     def __init__(self, opts: TeamOptions, ids: list[int], sim_s: float, say: Say) -> None:
         self.opts, self.say = opts, say
+        self.all_ids = ids
         self.ids = ids[: opts.robots] if opts.robots else ids
         self.sim_s = sim_s
         self.supervisor = Supervisor(say, log=opts.log)
@@ -246,6 +254,7 @@ class Team:
         self.router: Child | None = None
         self.robots: dict[int, Child] = {}
         self.endpoint = ""  # where another process joins the team (the world, or the router)
+        self.keys: Path | None = None  # the keys directory of a secured team
         self.recording = _team_recording(opts.record)
         atexit.register(self.supervisor.teardown)  # should anything skip close()
 
@@ -269,6 +278,9 @@ class Team:
         o = self.opts
         common = ["--seed", str(o.seed), "--loss", str(o.loss)]
         common += ["--comm", o.comm] if o.comm else []
+        if o.secure or o.keys is not None:
+            self.keys = o.keys or self._make_keys()
+            common += ["--keys", str(self.keys)]
         world_net, robot_net = self._network()
         world = ["world", str(o.scenario), "--rtf", str(o.rtf), *common, *world_net]
         world += ["--robots", ",".join(map(str, self.ids)), "--summary", str(self.summary_path)]
@@ -289,16 +301,30 @@ class Team:
                 f"robot {robot}", rolecast_argv(*argv), nice=o.robot_nice
             )
 
+    def _make_keys(self) -> Path:
+        from rolecast.team.compose import resolved
+        from rolecast.team.keys import KeysFailure, make_keys
+
+        out = Path(self._dir.name) / "keys"
+        try:
+            make_keys(out, resolved(self.opts.scenario, self.opts.seed).team, self.all_ids)
+        except (KeysFailure, OSError) as exc:
+            raise TeamFailure(f"--secure: cannot make the team's keys: {exc}") from None
+        self.say(f"made the team's keys in {out}")
+        return out
+
     def _network(self) -> tuple[list[str], Callable[[], list[str]]]:
+        scheme = "tcp" if self.keys is None else "tls"
         if self.opts.router:
-            router_ep = endpoint(free_port())
+            router_ep = endpoint(free_port(), scheme)
+            keys = [] if self.keys is None else ["--keys", str(self.keys)]
             self.router = self.supervisor.spawn(
-                "router", rolecast_argv("router", "--listen", router_ep)
+                "router", rolecast_argv("router", "--listen", router_ep, *keys)
             )
             client = ["--mode", "client", "--connect", router_ep]
             self.endpoint = router_ep
             return client, lambda: client
-        world_ep = endpoint(free_port())
+        world_ep = endpoint(free_port(), scheme)
         self.endpoint = world_ep
         return ["--listen", world_ep], lambda: [
             "--listen", ROBOT_LISTEN, "--connect", world_ep,

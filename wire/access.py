@@ -1,0 +1,204 @@
+"""A secured team: who its members are, what each may publish, and how a process proves it.
+
+Theory of operation
+-------------------
+A secured team has a certificate authority of its own and one certificate per member, each
+naming its member in the subject's common name: ``robot-<id>``, ``world``, ``router``. Every
+link is TLS with mutual authentication (``transport/link/tls``, ``enable_mtls``): a process
+that cannot show a certificate signed by the team's CA cannot open a link, so it cannot
+publish, subscribe or declare anything. Zenoh's access control then decides, per link and per
+message, what the member at the other end may do, matching its certificate's common name
+(``cert_common_names``), default deny:
+
+- robot ``<id>`` may put on ``rc/<team>/robot/<id>/**`` and ``rc/<team>/world/cmd/<id>``, and
+  declare the liveliness tokens ``rc/<team>/alive/<id>`` and ``rc/<team>/ready/<id>``;
+- the world may put on ``rc/<team>/world/obs/**``, ``rc/<team>/world/result`` and
+  ``rc/<team>/world/scene``, and declare ``rc/<team>/alive/world``;
+- every member may declare subscribers (data and liveliness) and liveliness queries anywhere
+  under ``rc/<team>/**``: a member reads the whole team's traffic, as it does on an open team;
+- the router is a relay: what it forwards was checked when it entered the router, so from the
+  router a member takes anything under ``rc/<team>/**``;
+- anything may leave towards a member (egress), under ``rc/<team>/**`` only.
+
+*Where it is enforced.* Zenoh applies these rules in the node that receives a message, on the
+link it arrives by. In the peer mesh (``team up``, or peers across hosts) no peer forwards for
+another (Zenoh's peer-to-peer routing), so every frame reaches each process on a link from its
+author and every process enforces the rules on its own ingress. With a router every process is
+its client and holds one link only, to the router: the router enforces the rules on what its
+clients send, and the clients trust what the router forwards (their own rules still refuse
+anything outside the team's keys, or from a certificate that is not the router's).
+
+The same rules in every process (``access_control``), so no process needs another's
+configuration. ``Credentials`` is what one process holds: the CA's certificate, its own
+certificate and private key, and the rules. ``team.json`` in a keys directory names the team
+and its robots, so a router, which has no scenario, builds the same rules.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+WORLD = "world"
+ROUTER = "router"
+CA_CERT = "ca.pem"
+CA_KEY = "ca.key"
+TEAM_FILE = "team.json"
+TEAM_NAME = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
+# Everything a member's link may carry towards it, and what it may declare for reading.
+_ALL = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+]
+_READ = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "reply"]
+
+
+class KeysError(ValueError):
+    """A keys directory that is missing, incomplete or not for this team: one line, exit 2."""
+
+
+def robot_member(robot: int) -> str:
+    """The member name (its certificate's common name) of robot `robot`."""
+    return f"robot-{robot}"
+
+
+def members(robots: Sequence[int]) -> list[str]:
+    """Every member of a team with these robots: the robots, the world, the router."""
+    return [*(robot_member(r) for r in sorted(robots)), WORLD, ROUTER]
+
+
+def cert_file(member: str) -> str:
+    """The file name of a member's certificate in a keys directory."""
+    return f"{member}.pem"
+
+
+def key_file(member: str) -> str:
+    """The file name of a member's private key in a keys directory."""
+    return f"{member}.key"
+
+
+@dataclass(frozen=True, slots=True)
+class Credentials:
+    """What one process of a secured team holds: the CA, its own certificate and key, the rules."""
+
+    member: str
+    team: str
+    ca_cert: str
+    cert: str
+    key: str
+    access_control: str  # the rules, as JSON (Zenoh's ``access_control`` section)
+
+    def tls(self) -> dict[str, Any]:
+        """Zenoh's ``transport/link/tls`` section for this member."""
+        return {
+            "root_ca_certificate": self.ca_cert,
+            "listen_certificate": self.cert,
+            "listen_private_key": self.key,
+            "connect_certificate": self.cert,
+            "connect_private_key": self.key,
+            "enable_mtls": True,
+            # Members are told apart by their certificates' common names, not their host
+            # names, which the keys were made without: the chain is still checked.
+            "verify_name_on_connect": False,
+        }
+
+
+def _rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": keys,
+    }
+
+
+def access_control(team: str, robots: Sequence[int]) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for a team (see the module docstring)."""
+    root = f"rc/{team}"
+    rules = [
+        _rule("read", _READ, "ingress", [f"{root}/**"]),
+        _rule("egress", _ALL, "egress", [f"{root}/**"]),
+        _rule("relay", _ALL, "ingress", [f"{root}/**"]),
+        _rule("world-put", ["put"], "ingress", [f"{root}/world/obs/**", f"{root}/world/result",
+                                                 f"{root}/world/scene"]),
+        _rule("world-token", ["liveliness_token"], "ingress", [f"{root}/alive/{WORLD}"]),
+    ]  # fmt: skip
+    subjects = [{"id": m, "cert_common_names": [m]} for m in members(robots)]
+    policies = [
+        {"rules": ["read", "egress", "world-put", "world-token"], "subjects": [WORLD]},
+        {"rules": ["read", "egress", "relay"], "subjects": [ROUTER]},
+    ]
+    for robot in sorted(robots):
+        name = robot_member(robot)
+        rules.append(_rule(f"{name}-put", ["put"], "ingress",
+                           [f"{root}/robot/{robot}/**", f"{root}/world/cmd/{robot}"]))  # fmt: skip
+        tokens = [f"{root}/alive/{robot}", f"{root}/ready/{robot}"]
+        rules.append(_rule(f"{name}-token", ["liveliness_token"], "ingress", tokens))
+        policies.append(
+            {"rules": ["read", "egress", f"{name}-put", f"{name}-token"], "subjects": [name]}
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def team_record(team: str, robots: Sequence[int]) -> dict[str, Any]:
+    """What ``team.json`` holds."""
+    return {"team": team, "robots": sorted(robots)}
+
+
+def read_team(directory: Path) -> tuple[str, list[int]]:
+    """(team, robot ids) from a keys directory's ``team.json``; KeysError if it is not right."""
+    path = directory / TEAM_FILE
+    if not directory.is_dir():
+        raise KeysError(f"--keys: {directory} is not a directory (make one: rolecast team keys)")
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise KeysError(f"--keys: cannot read {path}: {exc.strerror}") from None
+    except ValueError:
+        raise KeysError(f"--keys: {path} is not JSON") from None
+    team = record.get("team") if isinstance(record, dict) else None
+    robots = record.get("robots") if isinstance(record, dict) else None
+    good_ids = isinstance(robots, list) and all(type(r) is int and r >= 1 for r in robots)
+    if type(team) is not str or not TEAM_NAME.match(team) or not good_ids or not robots:
+        raise KeysError(f"--keys: {path} does not name a team and its robots")
+    return team, list(robots)
+
+
+def check_team(credentials: Credentials, team: str, source: object) -> None:
+    """KeysError unless the credentials are for `team` (the team of scenario `source`)."""
+    if credentials.team != team:
+        held = f"the keys of team {credentials.team!r}"
+        raise KeysError(f"--keys: {held}, but {source} is team {team!r}")
+
+
+def load_credentials(directory: Path, member: str) -> Credentials:
+    """The credentials of `member` in a keys directory (KeysError, one line, if something is
+    missing or the directory holds no keys for `member`)."""
+    keys_team, robots = read_team(directory)
+    if member not in members(robots):
+        raise KeysError(f"--keys: {directory} holds no keys for {member} (team {keys_team!r})")
+    paths = [directory / CA_CERT, directory / cert_file(member), directory / key_file(member)]
+    for path in paths:
+        if not path.is_file():
+            raise KeysError(f"--keys: {path} is missing (rolecast team keys makes it)")
+    ca, cert, key = (str(p.resolve()) for p in paths)
+    rules = json.dumps(access_control(keys_team, robots))
+    return Credentials(member, keys_team, ca, cert, key, rules)
