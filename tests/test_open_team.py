@@ -23,6 +23,7 @@ import zenoh
 from rolecast.team.compose import resolved
 from rolecast.team.launcher import Team, TeamOptions, endpoint
 from tests.test_team import COMM, quiet
+from wire.access import Credentials
 from wire.body import Command, Observation
 from wire.bus import cmd_key, event_key, obs_key, state_key
 from wire.codec import decode, encode
@@ -36,7 +37,7 @@ from wire.team import (
     result_key,
     trace_key,
 )
-from wire.zenoh_bus import ZenohSettings, free_port, make_config
+from wire.zenoh_bus import ZenohSettings, free_port, make_config, secure_endpoints
 
 RTF = 10.0
 SEED = 3
@@ -44,11 +45,26 @@ POSE = (1.0, 1.0, 0.0)
 
 
 class Stranger:
-    """A plain Zenoh peer that watches the robots' States and publishes forged frames."""
+    """A plain Zenoh peer that watches the robots' States and publishes forged frames.
 
-    def __init__(self, team_endpoint: str) -> None:
-        settings = ZenohSettings(listen=(endpoint(free_port()),), connect=(team_endpoint,))
+    With `credentials` it holds a member's keys (``wire.access``: TLS endpoints, the team's
+    rules); `tls` replaces its ``transport/link/tls`` section (a certificate of its own, or
+    none), and then it listens nowhere.
+    """
+
+    def __init__(
+        self,
+        team_endpoint: str,
+        credentials: Credentials | None = None,
+        tls: dict[str, Any] | None = None,
+    ) -> None:
+        listen = (endpoint(free_port()),) if tls is None else ()
+        settings = ZenohSettings(listen=listen, connect=(team_endpoint,))
+        if credentials is not None:
+            settings = secure_endpoints(settings, credentials)
         config = make_config(settings)
+        if tls is not None:
+            config.insert_json5("transport/link/tls", json.dumps(tls))
         # Retry the world's endpoint every 50 ms, so the tokens are there before any robot.
         retry = {"period_init_ms": 50, "period_max_ms": 50, "period_increase_factor": 1}
         config.insert_json5("connect/retry", json.dumps(retry))
