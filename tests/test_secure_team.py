@@ -46,8 +46,10 @@ needs_openssl = pytest.mark.skipif(OPENSSL is None, reason="the openssl command 
 MEMBERS = [robot_member(1), robot_member(2), WORLD, ROUTER]
 # Counters a forged frame that reached a process would move (out_of_order and obs_stale can
 # move in an unattacked run on a loaded machine).
-FORGERY_COUNTERS = ("bad_key", "spoofed", "seq_jump", "far_time", "early", "implausible")
-FORGERY_COUNTERS += ("results_revoked", "decode_errors", "malformed")
+FORGERY_COUNTERS = (
+    *("bad_key", "spoofed", "seq_jump", "far_time", "early", "implausible"),
+    *("results_revoked", "decode_errors", "malformed"),
+)
 
 
 def rolecast(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
