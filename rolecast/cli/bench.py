@@ -81,13 +81,17 @@ def team(
         callback=number("--floor-seconds", 0),
         help="Wall seconds per floor measurement (0: none).",
     ),
+    secure: bool = typer.Option(
+        False, help="Also run the same team secured (mTLS, access control) and measure it."
+    ),
 ) -> None:
-    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency;
-    then the floor: the same pacing and bare Zenoh peers on this machine without the team."""
+    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency
+    (with --secure, the secured team's too); then the floor: the same pacing and bare Zenoh
+    peers on this machine without the team."""
     from rolecast.perf.team import measure, report
 
     def say(line: str) -> None:
         typer.echo(line, err=True)
 
-    result = guard(lambda: measure(scenario, seconds, say, floor_s=floor_s or None))
+    result = guard(lambda: measure(scenario, seconds, say, floor_s=floor_s or None, secure=secure))
     typer.echo(json.dumps(result) if as_json else report(result))

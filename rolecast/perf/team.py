@@ -9,6 +9,10 @@ their state broadcasts with the wall clock and histogram the latency of every on
 (``agent.latency``), so the figures are the team's own, not a side channel's. The targets are
 the project's.
 
+With ``secure`` the same team then runs again secured (``wire.access``: TLS with mutual
+authentication on every link, Zenoh's access control in every process; keys made for the run),
+measured the same way, so the cost of security is read beside the open team of the same run.
+
 Then, unless ``floor_s`` is None, the benchmark measures the machine without the team
 (``rolecast.perf.floor``): the world's pacing loop alone, and bare Zenoh peers beating at the
 team's measured heartbeat rate with its heartbeat's size, and the pacing loop again beside
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -50,9 +55,11 @@ def measure(
     say: Say,
     *,
     floor_s: float | None = 20.0,
+    secure: bool = False,
 ) -> dict[str, Any]:
-    """Run the team for `seconds` of wall time, ticking at 10 Hz; the figures (then, unless
-    `floor_s` is None, this machine's floor, measured for `floor_s` of wall time each)."""
+    """Run the team for `seconds` of wall time, ticking at 10 Hz; the figures (with `secure`,
+    those of the same team secured too; then, unless `floor_s` is None, this machine's floor,
+    measured for `floor_s` of wall time each)."""
     path = scenario or (SEARCH if SEARCH.exists() else FALLBACK)
     if scenario is None and path is FALLBACK:
         say(f"bench team: {SEARCH} does not exist; falling back to {FALLBACK}")
@@ -63,6 +70,10 @@ def measure(
     opts = TeamOptions(path, rtf=rtf, seed=1, duration_s=seconds * rtf, probe=True)
     summary = run_team(opts, ids, seconds * rtf, say)
     result = {**figures(summary, path, len(ids)), "rtf": rtf}
+    if secure:
+        say(f"bench team: the same team secured (mTLS, access control), {seconds:g} s")
+        secured = run_team(replace(opts, secure=True), ids, seconds * rtf, say)
+        result["secured"] = figures(secured, path, len(ids))
     if floor_s is not None:
         result["floor"] = floor(result, sc.dt_s / rtf, sc.sense_every_steps, floor_s, say)
     return result
@@ -170,9 +181,22 @@ def report(r: dict[str, Any]) -> str:
             f"p99 {r['latency_p99_ms']} ms ({mark('latency_p99')}) over "
             f"{r['latency_samples']} state messages (upper bucket edges, <= 15% high)",
             f"  machine: {r['cores']} cores, load average {r['load_avg_1m']} at the end",
+            *_secured_lines(r.get("secured")),
             *_floor_lines(r.get("floor")),
         ]
     )
+
+
+def _secured_lines(r: dict[str, Any] | None) -> list[str]:
+    if r is None:
+        return []
+    return [
+        f"  secured (mTLS, access control), {r['wall_s']:.0f} s: tick overrun rate "
+        f"{r['overrun_rate']:.2%}; robot CPU share mean {r['robot_cpu_share_mean']:.1%}, "
+        f"world {r['world_cpu_share']:.1%}, whole team {r['team_cores']:.2f} cores; RSS per "
+        f"robot mean {r['robot_rss_mb_mean']} MB; latency p50 {r['latency_p50_ms']} ms, p99 "
+        f"{r['latency_p99_ms']} ms over {r['latency_samples']} state messages"
+    ]
 
 
 def _floor_lines(floor: dict[str, Any] | None) -> list[str]:
