@@ -35,7 +35,7 @@ from rolecast.team.launcher import TeamFailure, TeamOptions, run_team
 from wire.codec import encode
 from wire.messages import State
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SEARCH = REPO / "scenarios" / "search" / "paper.toml"
 FALLBACK = REPO / "scenarios" / "manipulation" / "leadership-request.toml"
 TICK_WALL_S = 0.1
