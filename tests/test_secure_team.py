@@ -27,12 +27,16 @@ from tests.test_open_team import POSE, RTF, SEED, Stranger, attack, until
 from tests.test_team import COMM, REQUEST, quiet
 from wire.access import (
     CA_CERT,
+    PASSWORDS,
     ROUTER,
     TEAM_FILE,
     WORLD,
+    Auth,
+    Credentials,
     cert_file,
     key_file,
     load_credentials,
+    password_file,
     robot_member,
 )
 from wire.body import Command, Observation
@@ -89,6 +93,12 @@ def test_team_keys_makes_a_ca_and_a_certificate_per_member_that_verify(tmp_path:
         assert subject.stdout.strip() == f"subject=CN={member}"
         public = openssl("x509", "-in", str(cert), "-noout", "-pubkey").stdout
         assert public and public == openssl("pkey", "-in", str(key), "-pubout").stdout, member
+    passwords = dict(line.split(":", 1) for line in (out / PASSWORDS).read_text().splitlines())
+    assert sorted(passwords) == sorted(MEMBERS) and len(set(passwords.values())) == len(MEMBERS)
+    for member in MEMBERS:
+        path = out / password_file(member)
+        assert path.read_text().strip() == passwords[member] and len(passwords[member]) >= 32
+        assert path.stat().st_mode & 0o077 == 0 and (out / PASSWORDS).stat().st_mode & 0o077 == 0
     # A certificate with the same name from another team's CA does not verify against this one.
     other = tmp_path / "other"
     make_keys(other, "commfail", [1, 2])
@@ -171,20 +181,22 @@ def foreign_certificate(keys: Path) -> dict[str, Any]:
 
 
 def run_attacked(
-    router: bool, tmp_path: Path, strike: Any, strangers: Any
+    router: bool, tmp_path: Path, strike: Any, strangers: Any, auth: Auth = "tls"
 ) -> tuple[dict[str, Any], Stranger]:
     """A secured team run; `strangers(team)` joins sessions before the start, `strike(s, team)`
     is robot 2's session's once the lead has changed hands. The summary and that session."""
     sc = resolved(COMM, SEED)
     ids = sorted(r.id for r in sc.robots)
-    opts = TeamOptions(COMM, rtf=RTF, seed=SEED, router=router, secure=True)
+    opts = TeamOptions(COMM, rtf=RTF, seed=SEED, router=router, secure=True, auth=auth)
     team = Team(opts, ids, sc.duration_s_max, quiet)
     sessions: list[Stranger] = []
     try:
         team.start()
-        assert team.keys is not None and team.endpoint.startswith("tls/")
+        assert team.keys is not None
+        assert team.endpoint.startswith("tls/" if auth == "tls" else "tcp/")
         sessions += strangers(team, sc.team, tmp_path)
-        robot2 = Stranger(team.endpoint, credentials=load_credentials(team.keys, robot_member(2)))
+        own = load_credentials(team.keys, robot_member(2), auth)
+        robot2 = Stranger(team.endpoint, credentials=own)
         sessions.append(robot2)
         robot2.watch(sc.team)
         s = robot2
@@ -224,6 +236,18 @@ def outsiders(team: Team, name: str, tmp_path: Path) -> list[Stranger]:
     return found
 
 
+def password_outsiders(team: Team, name: str, tmp_path: Path) -> list[Stranger]:
+    """A session with no password, and one with robot 1's name and a wrong password, each
+    claiming every robot ready before the start."""
+    wrong = Credentials(robot_member(1), name, None, auth="password", password="not-the-one")
+    found = [Stranger(team.endpoint), Stranger(team.endpoint, credentials=wrong)]
+    for s in found:
+        for robot in (1, 2):
+            s.token(ready_key(name, robot))
+        s.watch(name)
+    return found
+
+
 def forged(summary: dict[str, Any]) -> dict[str, dict[str, int]]:
     drops = summary["team"]["receive_drops"]
     return {
@@ -235,15 +259,20 @@ def forged(summary: dict[str, Any]) -> dict[str, dict[str, int]]:
 
 @needs_openssl
 @pytest.mark.timeout(150)
-@pytest.mark.parametrize("router", [False, True], ids=["peers", "router"])
+@pytest.mark.parametrize(
+    ("router", "auth"),
+    [(False, "tls"), (True, "tls"), (True, "password")],
+    ids=["peers", "router", "router-password"],
+)
 def test_no_stranger_reaches_a_secured_team_and_robot_2_speaks_only_for_itself(
-    router: bool, tmp_path: Path
+    router: bool, auth: Auth, tmp_path: Path
 ) -> None:
     def strike(s: Stranger, team: str) -> None:
         forge_as_robot_2(s, team)
         own_key_control(s, team)
 
-    summary, robot2 = run_attacked(router, tmp_path, strike, outsiders)
+    strangers = outsiders if auth == "tls" else password_outsiders
+    summary, robot2 = run_attacked(router, tmp_path, strike, strangers, auth)
     seen = json.dumps({"end": summary["end_reason"], "forged": forged(summary)})
     assert summary["completed"] and summary["two_leaders"] == 0, seen
     # Only robot 2's own States arrived (at robot 1); nothing else any stranger sent did.

@@ -41,13 +41,15 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 WORLD = "world"
 ROUTER = "router"
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
 TEAM_FILE = "team.json"
+PASSWORDS = "passwords.txt"  # every member's password (Zenoh's dictionary_file): the router's
+Auth = Literal["tls", "password"]
 TEAM_NAME = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 # Everything a member's link may carry towards it, and what it may declare for reading.
 _ALL = [
@@ -88,16 +90,29 @@ def key_file(member: str) -> str:
     return f"{member}.key"
 
 
+def password_file(member: str) -> str:
+    """The file name of a member's password in a keys directory."""
+    return f"{member}.password"
+
+
 @dataclass(frozen=True, slots=True)
 class Credentials:
-    """What one process of a secured team holds: the CA, its own certificate and key, the rules."""
+    """What one process of a secured team holds: how it proves who it is, and the rules.
+
+    ``auth`` "tls": the CA's certificate and its own certificate and key. ``auth``
+    "password": its password and, where it accepts links (a router), every member's
+    (``dictionary``: a Zenoh user-password file).
+    """
 
     member: str
     team: str
-    ca_cert: str
-    cert: str
-    key: str
-    access_control: str  # the rules, as JSON (Zenoh's ``access_control`` section)
+    access_control: str | None  # the rules, as JSON (Zenoh's ``access_control`` section)
+    auth: Auth = "tls"
+    ca_cert: str = ""
+    cert: str = ""
+    key: str = ""
+    password: str = ""
+    dictionary: str = ""
 
     def tls(self) -> dict[str, Any]:
         """Zenoh's ``transport/link/tls`` section for this member."""
@@ -113,6 +128,14 @@ class Credentials:
             "verify_name_on_connect": False,
         }
 
+    def usrpwd(self) -> dict[str, Any]:
+        """Zenoh's ``transport/auth/usrpwd`` section for this member."""
+        return {  # Zenoh takes a user only with a password
+            "user": self.member if self.password else None,
+            "password": self.password or None,
+            "dictionary_file": self.dictionary or None,
+        }
+
 
 def _rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
     return {
@@ -124,8 +147,11 @@ def _rule(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> dict
     }
 
 
-def access_control(team: str, robots: Sequence[int]) -> dict[str, Any]:
-    """Zenoh's ``access_control`` section for a team (see the module docstring)."""
+def access_control(
+    team: str, robots: Sequence[int], subject: str = "cert_common_names"
+) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for a team (see the module docstring); members are
+    matched by `subject`: their certificates' ``cert_common_names``, or ``usernames``."""
     root = f"rc/{team}"
     rules = [
         _rule("read", _READ, "ingress", [f"{root}/**"]),
@@ -135,7 +161,7 @@ def access_control(team: str, robots: Sequence[int]) -> dict[str, Any]:
                                                  f"{root}/world/scene"]),
         _rule("world-token", ["liveliness_token"], "ingress", [f"{root}/alive/{WORLD}"]),
     ]  # fmt: skip
-    subjects = [{"id": m, "cert_common_names": [m]} for m in members(robots)]
+    subjects = [{"id": m, subject: [m]} for m in members(robots)]
     policies = [
         {"rules": ["read", "egress", "world-put", "world-token"], "subjects": [WORLD]},
         {"rules": ["read", "egress", "relay"], "subjects": [ROUTER]},
@@ -189,16 +215,44 @@ def check_team(credentials: Credentials, team: str, source: object) -> None:
         raise KeysError(f"--keys: {held}, but {source} is team {team!r}")
 
 
-def load_credentials(directory: Path, member: str) -> Credentials:
+def load_credentials(directory: Path, member: str, auth: Auth = "tls") -> Credentials:
     """The credentials of `member` in a keys directory (KeysError, one line, if something is
     missing or the directory holds no keys for `member`)."""
+    if auth not in get_args(Auth):
+        raise KeysError(f"--auth: {auth!r} is not one of tls, password")
     keys_team, robots = read_team(directory)
     if member not in members(robots):
         raise KeysError(f"--keys: {directory} holds no keys for {member} (team {keys_team!r})")
-    paths = [directory / CA_CERT, directory / cert_file(member), directory / key_file(member)]
+    if auth == "password":
+        return _password_credentials(directory, member, keys_team, robots)
+    ca, cert, key = _files(directory, [CA_CERT, cert_file(member), key_file(member)])
+    rules = json.dumps(access_control(keys_team, robots))
+    return Credentials(member, keys_team, rules, ca_cert=ca, cert=cert, key=key)
+
+
+def _password_credentials(
+    directory: Path, member: str, team: str, robots: Sequence[int]
+) -> Credentials:
+    """A member's password; the router's also every member's, and the team's rules: the links
+    are the clients', and only the side that accepts a link learns who opened it."""
+    if member == ROUTER:
+        (dictionary,) = _files(directory, [PASSWORDS])
+        rules = json.dumps(access_control(team, robots, "usernames"))
+        return Credentials(member, team, rules, auth="password", dictionary=dictionary)
+    (path,) = _files(directory, [password_file(member)])
+    try:
+        password = Path(path).read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeysError(f"--keys: cannot read {path}: {exc}") from None
+    if not password:
+        raise KeysError(f"--keys: {path} is empty")
+    return Credentials(member, team, None, auth="password", password=password)
+
+
+def _files(directory: Path, names: list[str]) -> list[str]:
+    """The absolute paths of files in `directory` (KeysError naming the first missing one)."""
+    paths = [directory / name for name in names]
     for path in paths:
         if not path.is_file():
             raise KeysError(f"--keys: {path} is missing (rolecast team keys makes it)")
-    ca, cert, key = (str(p.resolve()) for p in paths)
-    rules = json.dumps(access_control(keys_team, robots))
-    return Credentials(member, keys_team, ca, cert, key, rules)
+    return [str(p.resolve()) for p in paths]

@@ -178,21 +178,28 @@ def _our_keys(settings: ZenohSettings) -> list[tuple[str, object]]:
 
 
 def _secure_keys(credentials: Credentials | None) -> list[tuple[str, object]]:
-    """The keys of a secured team's process: mTLS on every link, TLS only, the team's rules."""
+    """The keys of a secured team's process: mTLS on every link and TLS only (or a user and
+    password), and the team's rules where this process enforces them."""
     if credentials is None:
         return []
-    return [
-        ("transport/link/tls", credentials.tls()),
-        ("transport/link/protocols", ["tls"]),  # no plain link, whatever an endpoint says
-        ("access_control", json.loads(credentials.access_control)),
-    ]
+    keys: list[tuple[str, object]] = [("transport/auth/usrpwd", credentials.usrpwd())]
+    if credentials.auth == "tls":
+        keys = [
+            ("transport/link/tls", credentials.tls()),
+            ("transport/link/protocols", ["tls"]),  # no plain link, whatever an endpoint says
+        ]
+    if credentials.access_control is not None:
+        keys.append(("access_control", json.loads(credentials.access_control)))
+    return keys
 
 
 def secure_endpoints(settings: ZenohSettings, credentials: Credentials) -> ZenohSettings:
-    """`settings` with `credentials`, every ``tcp/`` endpoint as the ``tls/`` one on the same
-    host and port (the only protocol a secured team's link may use)."""
+    """`settings` with `credentials`; with TLS, every ``tcp/`` endpoint as the ``tls/`` one on
+    the same host and port (the only protocol a secured team's link may use then)."""
 
     def tls(endpoints: tuple[str, ...]) -> tuple[str, ...]:
+        if credentials.auth != "tls":
+            return endpoints
         return tuple(re.sub(r"^tcp/", "tls/", e) for e in endpoints)
 
     return dataclasses.replace(

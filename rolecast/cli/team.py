@@ -48,6 +48,11 @@ KEYS_HELP = (
     "every link, and the team's access rules; tcp/ endpoints are taken as tls/."
 )
 KEYS_ENV = "ROLECAST_KEYS"
+AUTH_ENV = "ROLECAST_AUTH"
+AUTH_HELP = (
+    "With --keys: tls (certificates, encrypted links) or password (Zenoh's user and password: "
+    "lighter, not encrypted; only through a router, every other process its client)."
+)
 OPEN_WARNING = (
     "warning: this team is open (unauthenticated): anyone who reaches its endpoints can "
     "publish on its keys; --keys DIR (or team up --secure) secures it"
@@ -71,6 +76,11 @@ def keys_option() -> Any:
     return typer.Option(None, "--keys", envvar=KEYS_ENV, help=KEYS_HELP)
 
 
+def auth_option() -> Any:
+    """The --auth option of robot, world, router and team up (also from $ROLECAST_AUTH)."""
+    return typer.Option("tls", "--auth", envvar=AUTH_ENV, help=AUTH_HELP)
+
+
 def _ids(text: str | None, option: str) -> tuple[int, ...] | None:
     if not text:
         return None
@@ -92,7 +102,12 @@ def _cuts(texts: list[str]) -> tuple[Cut, ...]:
 
 
 def _settings(
-    mode: str, listen: list[str], connect: list[str], keys: Path | None = None, member: str = ""
+    mode: str,
+    listen: list[str],
+    connect: list[str],
+    keys: Path | None = None,
+    member: str = "",
+    auth: str = "tls",
 ) -> Any:
     """The process's Zenoh settings; with `keys`, `member`'s credentials (exit 2, one line, on
     a bad endpoint or keys directory). Without, one warning line that the team is open."""
@@ -105,7 +120,9 @@ def _settings(
         if keys is None:
             _warn_open()
             return settings
-        return secure_endpoints(settings, load_credentials(keys, member))
+        if auth == "password" and mode == "peer":
+            raise KeysError("--auth password: needs --mode client (only a router checks it)")
+        return secure_endpoints(settings, load_credentials(keys, member, auth))  # type: ignore[arg-type]
     except (ZenohConfigError, KeysError) as exc:
         fail(str(exc), EXIT_BAD_INPUT)
 
@@ -149,6 +166,7 @@ def robot(
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
     keys: Path | None = keys_option(),
+    auth: str = auth_option(),
 ) -> None:
     """Run one robot: its role engine, stepped on the world's observations, over Zenoh."""
     from agent.main import configure_logging
@@ -160,7 +178,7 @@ def robot(
     configure_logging(logging.INFO if verbose else logging.WARNING)
     cuts = _cuts(cut)
     member = f"robot-{robot_id}"
-    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, member)
+    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, member, auth)
     opts = RunOptions(seed=seed, loss_p=loss, comm=comm.value if comm else None)
     code = guard(
         lambda: team_compose.robot(
@@ -196,6 +214,7 @@ def world(
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
     keys: Path | None = keys_option(),
+    auth: str = auth_option(),
 ) -> None:
     """Run the world: physics paced at rtf x wall clock; print the run's summary at the end."""
     from agent.main import configure_logging
@@ -205,7 +224,8 @@ def world(
 
     die_with_parent()
     configure_logging(logging.INFO)
-    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, "world")
+    listen = [] if mode == "client" else listen
+    settings = _settings(mode, listen, connect, keys, "world", auth)
     opts = RunOptions(
         seed=seed, loss_p=loss, comm=comm.value if comm else None, duration_s_max=duration
     )
@@ -226,6 +246,7 @@ def router(
     listen: list[str] = typer.Option([ROUTER_LISTEN], help=LISTEN_HELP),
     connect: list[str] = typer.Option([], help="Other routers to mesh with."),
     keys: Path | None = keys_option(),
+    auth: str = auth_option(),
 ) -> None:
     """Run a Zenoh router (for teams across hosts) until SIGTERM or Ctrl-C."""
     import asyncio
@@ -234,7 +255,7 @@ def router(
     from rolecast.team.router import serve
 
     die_with_parent()
-    settings = _settings("router", listen, connect, keys, "router")
+    settings = _settings("router", listen, connect, keys, "router", auth)
     guard(lambda: asyncio.run(serve(settings)))
 
 
@@ -273,6 +294,7 @@ def team_up(
     keys: Path | None = typer.Option(
         None, help="Secure the team with this keys directory (rolecast team keys)."
     ),
+    auth: str = typer.Option("tls", help=AUTH_HELP),
 ) -> None:
     """Start world and robots as separate processes, print the summary, tear them down."""
     from rolecast.team.compose import check_cuts, resolved
@@ -282,13 +304,17 @@ def team_up(
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
         duration, timeout, record=record, robot_nice=robot_nice, cuts=cuts,
-        secure=secure or keys is not None, keys=keys,
+        secure=secure or keys is not None, keys=keys, auth=auth,
     )  # fmt: skip
+    if auth not in ("tls", "password"):
+        fail(f"--auth: {auth!r} is not one of tls, password", EXIT_BAD_INPUT)
+    if auth == "password" and not (opts.secure and use_router):
+        fail("--auth password: needs --secure (or --keys) and --router", EXIT_BAD_INPUT)
     sc = guard(lambda: resolved(scenario, seed))
     ids = sorted(r.id for r in sc.robots)
     guard(lambda: check_cuts(cuts, ids[:robots] if robots else ids, scenario))
     if keys is not None:
-        _check_team_keys(keys, sc.team, ids, scenario)
+        _check_team_keys(keys, sc.team, ids, scenario, auth)
 
     def say(line: str) -> None:
         typer.echo(f"team: {line}", err=True)
@@ -309,13 +335,13 @@ def team_up(
         raise typer.Exit(EXIT_FAILED)
 
 
-def _check_team_keys(keys: Path, team: str, ids: list[int], scenario: Path) -> None:
+def _check_team_keys(keys: Path, team: str, ids: list[int], scenario: Path, auth: str) -> None:
     """Exit 2 with one line unless `keys` holds every member's keys for the scenario's team."""
     from wire.access import ROUTER, WORLD, KeysError, check_team, load_credentials, robot_member
 
     try:
         for member in [*(robot_member(i) for i in ids), WORLD, ROUTER]:
-            check_team(load_credentials(keys, member), team, scenario)
+            check_team(load_credentials(keys, member, auth), team, scenario)  # type: ignore[arg-type]
     except KeysError as exc:
         fail(str(exc), EXIT_BAD_INPUT)
 

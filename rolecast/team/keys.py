@@ -10,14 +10,19 @@ for clients that check the name of the host they connect to (the team's own proc
 they check the chain and tell members apart by common name).
 
 The directory also gets ``team.json`` (the team and its robots, from which every process builds
-the same access rules). A host needs ``ca.pem``, ``team.json`` and its own member's pair;
-``ca.key`` signs more certificates and should stay where the keys were made.
+the same access rules) and, for Zenoh's user-password authentication (the lighter alternative:
+no certificates, no encryption), a random password per member (``<member>.password``, from
+Python's ``secrets``) and all of them in ``passwords.txt``, the router's dictionary. A host
+needs ``ca.pem``, ``team.json`` and its own member's pair (or password file; the router's,
+``passwords.txt``); ``ca.key`` signs more certificates and should stay where the keys were
+made.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import subprocess
 import tempfile
@@ -27,10 +32,12 @@ from pathlib import Path
 from wire.access import (
     CA_CERT,
     CA_KEY,
+    PASSWORDS,
     TEAM_FILE,
     cert_file,
     key_file,
     members,
+    password_file,
     team_record,
 )
 
@@ -102,9 +109,26 @@ def make_keys(out: Path, team: str, robots: Sequence[int]) -> list[str]:
         _ca(out, team)
         for member in names:
             _member(out, member, work)
+    _passwords(out, names)
     record = json.dumps(team_record(team, robots), indent=1) + "\n"
     (out / TEAM_FILE).write_text(record, encoding="utf-8")
     return names
+
+
+def _passwords(out: Path, names: list[str]) -> None:
+    lines = []
+    for member in names:
+        password = secrets.token_urlsafe(24)  # letters, digits, - and _: never the ':'
+        _private_text(out / password_file(member), password + "\n")
+        lines.append(f"{member}:{password}\n")
+    _private_text(out / PASSWORDS, "".join(lines))
+
+
+def _private_text(path: Path, text: str) -> None:
+    """Write text to a file only this user can read (from its creation on)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
 
 
 def check_writable(out: Path) -> str | None:

@@ -232,6 +232,7 @@ class TeamOptions:
     log: Path | None = None  # the children's output (default: the launcher's stderr)
     secure: bool = False  # mTLS and access control (keys made for the run unless `keys`)
     keys: Path | None = None  # a keys directory (rolecast team keys); implies secure
+    auth: str = "tls"  # or "password" (Zenoh's user and password; needs the router)
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -280,7 +281,7 @@ class Team:
         common += ["--comm", o.comm] if o.comm else []
         if o.secure or o.keys is not None:
             self.keys = o.keys or self._make_keys()
-            common += ["--keys", str(self.keys)]
+            common += ["--keys", str(self.keys), "--auth", o.auth]
         world_net, robot_net = self._network()
         world = ["world", str(o.scenario), "--rtf", str(o.rtf), *common, *world_net]
         world += ["--robots", ",".join(map(str, self.ids)), "--summary", str(self.summary_path)]
@@ -314,10 +315,10 @@ class Team:
         return out
 
     def _network(self) -> tuple[list[str], Callable[[], list[str]]]:
-        scheme = "tcp" if self.keys is None else "tls"
+        scheme = "tcp" if self.keys is None or self.opts.auth != "tls" else "tls"
         if self.opts.router:
             router_ep = endpoint(free_port(), scheme)
-            keys = [] if self.keys is None else ["--keys", str(self.keys)]
+            keys = [] if self.keys is None else ["--keys", str(self.keys), "--auth", self.opts.auth]
             self.router = self.supervisor.spawn(
                 "router", rolecast_argv("router", "--listen", router_ep, *keys)
             )
