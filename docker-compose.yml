@@ -5,6 +5,14 @@
 #   SCENARIO=scenarios/manipulation/comm-failure.toml LOSS=0.3 SEED=7 docker-compose up ...
 #   docker-compose --profile viewer up viewer     # optional rerun web viewer on :9090
 #
+# A secured team: make its keys into ./keys (mounted read-only at /keys in every service) and
+# name them in ROLECAST_KEYS; every link is then mutually authenticated TLS, with the team's
+# access rules (ROLECAST_AUTH=password: Zenoh's user and password instead, not encrypted):
+#
+#   rolecast team keys scenarios/manipulation/comm-failure.toml --out keys
+#   ROLECAST_KEYS=/keys docker-compose up --build --abort-on-container-exit --exit-code-from world
+#
+# (KEYS_DIR names another host directory; docker creates an empty ./keys if it is missing.)
 # Every Zenoh setting can be overridden by a json5 file: mount it and set ZENOH_CONFIG.
 # The robot services match the default scenario's robots (ids 1 and 2); add one per robot.
 # Written for the compose file format 3.9 as Debian's docker-compose 1.29 reads it.
@@ -16,6 +24,10 @@ x-rolecast: &rolecast
   image: rolecast:latest
   environment:
     ZENOH_CONFIG: ${ZENOH_CONFIG:-}
+    ROLECAST_KEYS: ${ROLECAST_KEYS:-}
+    ROLECAST_AUTH: ${ROLECAST_AUTH:-tls}
+  volumes:
+    - ${KEYS_DIR:-./keys}:/keys:ro
   init: true
   stop_grace_period: 5s
 

@@ -9,6 +9,12 @@ if ! command -v docker-compose >/dev/null 2>&1 && command -v apt-get >/dev/null 
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq docker-compose) \
     >/dev/null 2>&1 || echo "error: could not install docker-compose (apt-get)" >&2
 fi
+# openssl makes a secured team's keys (rolecast team keys; tests/test_secure_team.py).
+if ! command -v openssl >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 \
+    && [ "$(id -u)" = 0 ]; then
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq openssl) \
+    >/dev/null 2>&1 || echo "error: could not install openssl (apt-get)" >&2
+fi
 # The browser check (tests/test_snapshot.py): Debian's Chromium and playwright-core from npm,
 # into tools/browser/node_modules; playwright never downloads a browser of its own.
 if [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
