@@ -48,7 +48,9 @@ should reach must listen; on one host ``tcp/127.0.0.1:0`` is enough). A peer who
 endpoint is not up yet keeps retrying in the background (every 0.1 s growing to 1 s), so start
 order does not matter; a client waits up to ``connect_timeout_ms`` for a router and then fails.
 A ``ZENOH_CONFIG`` json5 file overrides all of this: every key the file sets to something other
-than Zenoh's default wins over ours.
+than Zenoh's default wins over ours. A secured team's process (``credentials``, made by
+``wire.access``) adds TLS with mutual authentication as the only link protocol (or Zenoh's user
+and password) and the team's access rules, which Zenoh enforces on the links it receives by.
 
 **Blocking calls.** ``zenoh.open`` and ``Session.close`` run in daemon threads (not the
 default executor, which ``asyncio.run`` joins at exit). ``close`` gives up after ``timeout_s``
