@@ -22,7 +22,7 @@ import pytest
 
 from rolecast.team.compose import resolved
 from rolecast.team.keys import make_keys
-from rolecast.team.launcher import Team, TeamOptions
+from rolecast.team.launcher import Team, TeamOptions, endpoint
 from tests.test_open_team import POSE, RTF, SEED, Stranger, attack, until
 from tests.test_team import COMM, REQUEST, quiet
 from wire.access import (
@@ -33,6 +33,7 @@ from wire.access import (
     WORLD,
     Auth,
     Credentials,
+    KeysError,
     cert_file,
     key_file,
     load_credentials,
@@ -43,6 +44,7 @@ from wire.body import Command, Observation
 from wire.bus import cmd_key, event_key, obs_key, state_key
 from wire.messages import SEQ_MAX, Event, State
 from wire.team import REPORT_TRANSITION, RESULT, WORLD_ID, ready_key, result_key, trace_key
+from wire.zenoh_bus import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 OPENSSL = shutil.which("openssl")
@@ -106,6 +108,14 @@ def test_team_keys_makes_a_ca_and_a_certificate_per_member_that_verify(tmp_path:
     assert forged.returncode != 0
     again = one_line_error(rolecast("team", "keys", str(COMM), "--out", str(out)))
     assert "already holds" in again
+    # A host needs the CA's certificate, team.json and its own pair only.
+    host = tmp_path / "host"
+    host.mkdir()
+    for name in (CA_CERT, TEAM_FILE, cert_file(robot_member(1)), key_file(robot_member(1))):
+        shutil.copy(out / name, host / name)
+    assert load_credentials(host, robot_member(1)).cert == str((host / "robot-1.pem").resolve())
+    with pytest.raises(KeysError, match=r"world\.pem is missing"):
+        load_credentials(host, WORLD)
 
 
 @needs_openssl
@@ -134,6 +144,13 @@ def test_a_missing_or_malformed_keys_directory_is_one_line_and_exit_2(tmp_path: 
         assert expected.strip() in one_line_error(rolecast(*argv)), argv
     router = rolecast("router", "--listen", "tcp/127.0.0.1:0", "--keys", str(bad_json))
     assert "is not JSON" in one_line_error(router)
+
+
+def test_an_open_process_says_so_in_one_warning_line() -> None:
+    world = ["world", str(COMM), "--listen", endpoint(free_port()), "--start-timeout", "0.5"]
+    done = rolecast(*world)
+    warnings = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "open (unauthenticated)" in warnings[0], done.stderr
 
 
 # -- strangers against a secured team -------------------------------------------------------
