@@ -28,6 +28,13 @@ its client and holds one link only, to the router: the router enforces the rules
 clients send, and the clients trust what the router forwards (their own rules still refuse
 anything outside the team's keys, or from a certificate that is not the router's).
 
+*User and password* (``auth`` "password", the lighter alternative): no TLS; each process
+proves its member name to the node it opens a link to with Zenoh's ``transport/auth/usrpwd``
+(an HMAC of a nonce: the password does not cross the link), and the rules are matched on
+``usernames``. Only the side that accepts a link learns who opened it, so this needs a router,
+every other process its client: the router holds every member's password and the rules, a
+client its own password only, and takes what the router forwards.
+
 The same rules in every process (``access_control``), so no process needs another's
 configuration. ``Credentials`` is what one process holds: the CA's certificate, its own
 certificate and private key, and the rules. ``team.json`` in a keys directory names the team
