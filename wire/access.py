@@ -48,7 +48,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
 WORLD = "world"
 ROUTER = "router"
@@ -222,15 +222,23 @@ def check_team(credentials: Credentials, team: str, source: object) -> None:
         raise KeysError(f"--keys: {held}, but {source} is team {team!r}")
 
 
-def load_credentials(directory: Path, member: str, auth: Auth = "tls") -> Credentials:
-    """The credentials of `member` in a keys directory (KeysError, one line, if something is
-    missing or the directory holds no keys for `member`)."""
-    if auth not in get_args(Auth):
-        raise KeysError(f"--auth: {auth!r} is not one of tls, password")
+def auth_kind(text: str) -> Auth:
+    """`text` as an Auth (KeysError, one line, if it is neither "tls" nor "password")."""
+    for kind in get_args(Auth):
+        if text == kind:
+            return cast(Auth, kind)
+    raise KeysError(f"--auth: {text!r} is not one of tls, password")
+
+
+def load_credentials(directory: Path, member: str, auth: str = "tls") -> Credentials:
+    """The credentials of `member` in a keys directory, for `auth` "tls" or "password"
+    (KeysError, one line, if something is missing or the directory holds no keys for
+    `member`)."""
+    kind = auth_kind(auth)
     keys_team, robots = read_team(directory)
     if member not in members(robots):
         raise KeysError(f"--keys: {directory} holds no keys for {member} (team {keys_team!r})")
-    if auth == "password":
+    if kind == "password":
         return _password_credentials(directory, member, keys_team, robots)
     ca, cert, key = _files(directory, [CA_CERT, cert_file(member), key_file(member)])
     rules = json.dumps(access_control(keys_team, robots))

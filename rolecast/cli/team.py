@@ -122,7 +122,7 @@ def _settings(
             return settings
         if auth == "password" and mode == "peer":
             raise KeysError("--auth password: needs --mode client (only a router checks it)")
-        return secure_endpoints(settings, load_credentials(keys, member, auth))  # type: ignore[arg-type]
+        return secure_endpoints(settings, load_credentials(keys, member, auth))
     except (ZenohConfigError, KeysError) as exc:
         fail(str(exc), EXIT_BAD_INPUT)
 
@@ -341,7 +341,7 @@ def _check_team_keys(keys: Path, team: str, ids: list[int], scenario: Path, auth
 
     try:
         for member in [*(robot_member(i) for i in ids), WORLD, ROUTER]:
-            check_team(load_credentials(keys, member, auth), team, scenario)  # type: ignore[arg-type]
+            check_team(load_credentials(keys, member, auth), team, scenario)
     except KeysError as exc:
         fail(str(exc), EXIT_BAD_INPUT)
 
