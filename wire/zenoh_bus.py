@@ -48,7 +48,9 @@ should reach must listen; on one host ``tcp/127.0.0.1:0`` is enough). A peer who
 endpoint is not up yet keeps retrying in the background (every 0.1 s growing to 1 s), so start
 order does not matter; a client waits up to ``connect_timeout_ms`` for a router and then fails.
 A ``ZENOH_CONFIG`` json5 file overrides all of this: every key the file sets to something other
-than Zenoh's default wins over ours.
+than Zenoh's default wins over ours. A secured team's process (``credentials``, made by
+``wire.access``) adds TLS with mutual authentication as the only link protocol (or Zenoh's user
+and password) and the team's access rules, which Zenoh enforces on the links it receives by.
 
 **Blocking calls.** ``zenoh.open`` and ``Session.close`` run in daemon threads (not the
 default executor, which ``asyncio.run`` joins at exit). ``close`` gives up after ``timeout_s``
@@ -78,6 +80,7 @@ from typing import Any, Literal, Self, TypeVar, cast, get_args
 
 import zenoh
 
+from wire.access import Credentials
 from wire.body import Command, Observation
 from wire.bus import Handler, Subscription
 from wire.codec import SIZE_MAX_BYTES, DecodeError, WireMessage, decode, encode
@@ -118,7 +121,9 @@ class ZenohSettings:
 
     `connect_timeout_ms` is how long a client's open waits for a router (-1: forever); a peer
     never waits for its connect endpoints, it retries them in the background. `config_file`
-    is a Zenoh json5 file whose settings override these.
+    is a Zenoh json5 file whose settings override these. With `credentials` (a secured team,
+    ``wire.access``) every link is mutually authenticated TLS, the only protocol allowed, and
+    Zenoh's access control applies the team's rules; endpoints are then ``tls/...``.
     """
 
     mode: Mode = "peer"
@@ -127,6 +132,7 @@ class ZenohSettings:
     multicast_scouting: bool = False
     connect_timeout_ms: int = CONNECT_TIMEOUT_MS
     config_file: str | None = None
+    credentials: Credentials | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in get_args(Mode):
@@ -169,7 +175,41 @@ def _our_keys(settings: ZenohSettings) -> list[tuple[str, object]]:
         ("scouting/gossip/enabled", True),  # peers learn each other's endpoints through any one
         ("transport/unicast/qos/enabled", True),  # per-priority queues: the lanes depend on it
         ("transport/link/rx/max_message_size", RX_MESSAGE_MAX_BYTES),
+        *_secure_keys(settings.credentials),
     ]
+
+
+def _secure_keys(credentials: Credentials | None) -> list[tuple[str, object]]:
+    """The keys of a secured team's process: mTLS on every link and TLS only (or a user and
+    password), and the team's rules where this process enforces them."""
+    if credentials is None:
+        return []
+    keys: list[tuple[str, object]] = [("transport/auth/usrpwd", credentials.usrpwd())]
+    if credentials.auth == "tls":
+        keys = [
+            ("transport/link/tls", credentials.tls()),
+            ("transport/link/protocols", ["tls"]),  # no plain link, whatever an endpoint says
+        ]
+    if credentials.access_control is not None:
+        keys.append(("access_control", json.loads(credentials.access_control)))
+    return keys
+
+
+def secure_endpoints(settings: ZenohSettings, credentials: Credentials) -> ZenohSettings:
+    """`settings` with `credentials`; with TLS, every ``tcp/`` endpoint as the ``tls/`` one on
+    the same host and port (the only protocol a secured team's link may use then)."""
+
+    def tls(endpoints: tuple[str, ...]) -> tuple[str, ...]:
+        if credentials.auth != "tls":
+            return endpoints
+        return tuple(re.sub(r"^tcp/", "tls/", e) for e in endpoints)
+
+    return dataclasses.replace(
+        settings,
+        listen=tls(settings.listen),
+        connect=tls(settings.connect),
+        credentials=credentials,
+    )
 
 
 def make_config(settings: ZenohSettings) -> zenoh.Config:
@@ -736,10 +776,17 @@ async def process_bus(
 
 
 async def run_router(
-    listen: Sequence[str], *, connect: Sequence[str] = (), config_file: str | None = None
+    listen: Sequence[str],
+    *,
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    credentials: Credentials | None = None,
 ) -> ZenohRouter:
-    """Start a router listening on `listen` (and meshing with routers at `connect`)."""
+    """Start a router listening on `listen` (and meshing with routers at `connect`); with
+    `credentials`, a secured team's router (TLS endpoints, the team's rules)."""
     settings = ZenohSettings(
         mode="router", listen=tuple(listen), connect=tuple(connect), config_file=config_file
     )
+    if credentials is not None:
+        settings = secure_endpoints(settings, credentials)
     return ZenohRouter(await _open_session(settings), settings)
