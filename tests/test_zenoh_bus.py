@@ -276,10 +276,12 @@ async def test_malformed_and_oversize_payloads_are_dropped_and_counted(net: Net)
         # Re-sent until it arrives: a payload may fill the sender's queue for a moment, and
         # congestion control DROP then drops rather than waits, as it should.
         errors = a.stats.decode_errors
-        b.publish_bytes(key, payload)
-        await until(
-            lambda: a.stats.decode_errors > errors, poke=lambda: b.publish_bytes(key, payload)
-        )
+
+        def resend(payload: bytes = payload) -> None:
+            b.publish_bytes(key, payload)
+
+        resend()
+        await until(lambda errors=errors: a.stats.decode_errors > errors, poke=resend)
     before = a.stats
     await until(lambda: bool(got), poke=lambda: b.publish(key, state(1)))
     after = a.stats
