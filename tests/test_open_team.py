@@ -106,6 +106,16 @@ def until(done: Callable[[], bool], timeout_s: float, what: str, team: Team) -> 
         time.sleep(0.01)
 
 
+def run_out(team: Team, timeout_s: float = 120.0) -> dict[str, Any]:
+    """Wait (bounded) for a launched team's run to end; its summary."""
+    deadline = time.monotonic() + timeout_s
+    while not team.poll():
+        assert time.monotonic() < deadline, "the run did not end"
+        time.sleep(0.05)
+    result: dict[str, Any] = team.result()
+    return result
+
+
 def attack(s: Stranger, team: str, leader: int, follower: int) -> None:
     """The issue's frames, in one burst at the current sim time."""
     now = s.t_s
@@ -149,11 +159,7 @@ def test_forged_frames_on_an_open_team_are_counted_drops_and_the_run_completes()
         assert leader is not None
         follower = next(r for r in ids if r != leader)
         attack(s, sc.team, leader, follower)
-        deadline = time.monotonic() + 120
-        while not team.poll():
-            assert time.monotonic() < deadline, "the run did not end"
-            time.sleep(0.05)
-        summary = team.result()
+        summary = run_out(team)
     finally:
         if stranger is not None:
             stranger.close()

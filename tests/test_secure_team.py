@@ -14,7 +14,6 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,7 @@ import pytest
 from rolecast.team.compose import resolved
 from rolecast.team.keys import make_keys
 from rolecast.team.launcher import Team, TeamOptions, endpoint
-from tests.test_open_team import POSE, RTF, SEED, Stranger, attack, until
+from tests.test_open_team import POSE, RTF, SEED, Stranger, attack, run_out, until
 from tests.test_team import COMM, REQUEST, quiet
 from wire.access import (
     CA_CERT,
@@ -222,11 +221,7 @@ def run_attacked(
         for other in sessions[:-1]:
             other.t_s = robot2.t_s
             attack(other, sc.team, 1, 2)
-        deadline = time.monotonic() + 120
-        while not team.poll():
-            assert time.monotonic() < deadline, "the run did not end"
-            time.sleep(0.05)
-        summary = team.result()
+        summary = run_out(team)
     finally:
         for session in sessions:
             session.close()
