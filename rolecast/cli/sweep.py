@@ -31,8 +31,14 @@ UNKNOWN = "unknown"  # a deadlocked row from a CSV written before it had deadloc
 
 
 def _executor(jobs: int, scheduler: str | None) -> Executor:
+    """A Dask cluster's (--scheduler) or a local pool; a scheduler that cannot be reached, or
+    Dask not installed, is one line and exit 2."""
     if scheduler:
-        return DaskExecutor(scheduler)
+        try:
+            return DaskExecutor(scheduler)
+        except ValueError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
     return LocalPool(jobs or (os.cpu_count() or 1))
 
 
@@ -81,7 +87,9 @@ def loss(
         0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
     ),
     out: Path = typer.Option(Path("out/loss"), help="Output directory."),
-    scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+    scheduler: str | None = typer.Option(
+        None, help="Dask scheduler address, e.g. tcp://HOST:8786 (runs on its workers)."
+    ),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
     values = _check(scenario, "--rates", rates, 0.0, 1.0)
@@ -147,7 +155,9 @@ def tau(
         0, callback=number("--jobs", 0), help="Worker processes (0: one per core)."
     ),
     out: Path = typer.Option(Path("out/tau"), help="Output directory."),
-    scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+    scheduler: str | None = typer.Option(
+        None, help="Dask scheduler address, e.g. tcp://HOST:8786 (runs on its workers)."
+    ),
 ) -> None:
     """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
     values = _check(scenario, "--taus", taus, 0.0)

@@ -11,6 +11,7 @@ will do (e.g. one backed by a Dask cluster, see ``DaskExecutor``).
 from __future__ import annotations
 
 import csv
+import importlib
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -136,22 +137,31 @@ def _drain(running: set[Future[dict[str, Any]]]) -> tuple[set[Future[Any]], set[
 
 
 class DaskExecutor:
-    """Runs the jobs on a Dask cluster (`pip install dask distributed`; `dask scheduler`)."""
+    """Runs the jobs on a Dask cluster (``pip install 'rolecast[cluster]'``; a ``dask
+    scheduler`` and ``dask worker`` processes that import rolecast and see the scenario files
+    at the same paths). A worker that dies mid-job has its jobs run again on the others (Dask
+    reschedules the tasks of a lost worker); each job's row is yielded once, as it finishes."""
 
-    def __init__(self, address: str) -> None:
-        from dask.distributed import Client  # type: ignore[import-not-found]
-
-        self.client = Client(address)
+    def __init__(self, address: str, timeout_s: float = 10.0) -> None:
+        try:
+            self._dask: Any = importlib.import_module("dask.distributed")
+        except ImportError:
+            raise ValueError("--scheduler needs Dask: pip install 'rolecast[cluster]'") from None
+        try:
+            self.client: Any = self._dask.Client(address, timeout=timeout_s)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(f"no Dask scheduler at {address!r}: {exc}") from None
 
     def map_unordered(
         self, fn: Callable[[J], dict[str, Any]], items: Sequence[J]
     ) -> Iterator[dict[str, Any]]:
-        """Yield results as the cluster finishes them."""
-        from dask.distributed import as_completed
-
-        futures = self.client.map(fn, list(items), pure=False)
-        for future in as_completed(futures):
-            yield future.result()
+        """Yield results as the cluster finishes them (the client closes at the end)."""
+        try:
+            futures = self.client.map(fn, list(items), pure=False)
+            for future in self._dask.as_completed(futures):
+                yield future.result()
+        finally:
+            self.client.close()
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
