@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -22,10 +23,10 @@ from rerun.chunk import RrdReader
 
 from rolecast.recording.recorder import APPLICATION_ID
 from rolecast.recording.team import TeamRecording
-from rolecast.recording.tools import RecordingError
+from rolecast.recording.tools import RecordingError, rerun_binary
 from rolecast.team.compose import resolved
 from rolecast.team.launcher import Team, TeamOptions, run_team
-from tests.test_recording import read_entities
+from tests.test_recording import _free_port, _wait_listening, read_entities
 
 REPO = Path(__file__).resolve().parents[1]
 COMM = REPO / "scenarios" / "manipulation" / "comm-failure.toml"  # two robots
@@ -154,3 +155,51 @@ def test_robot_processes_import_rerun_only_when_recording_is_asked(tmp_path: Pat
     recorded, err = rerun_imports("--record", str(tmp_path / "r.rrd"))
     assert recorded["rerun"] == 3, "the world and both robots, not the launcher"
     assert (tmp_path / "r.rrd").exists()
+
+
+def test_a_team_streams_live_to_a_running_rerun_viewer_from_every_process(
+    tmp_path: Path,
+) -> None:
+    """`team up --rerun-url`: a real rerun server (headless, saving what it receives) gets the
+    world's and each robot's half, as one recording."""
+    binary = rerun_binary()
+    assert binary is not None
+    port, saved = _free_port(), tmp_path / "live.rrd"
+    server = subprocess.Popen(
+        [str(binary), "--port", str(port), "--save", str(saved)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    said: list[str] = []
+    try:
+        _wait_listening(port)
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        ids = [r.id for r in resolved(COMM, 1).robots]
+        opts = TeamOptions(COMM, rtf=RTF, seed=1, timeout_s=60.0, rerun_url=url)
+        summary = run_team(opts, ids, 600.0, said.append)
+        time.sleep(0.5)  # the server writes what it got
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    assert summary["completed"], summary["end_reason"]
+    assert not [s for s in said if "warning" in s], said
+    with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
+        warnings.simplefilter("ignore")
+        stores, static, rows, frames = read(saved)
+    assert len({rid for _, rid in stores}) == 1, f"one run in the viewer: {stores}"
+    assert set(STATIC) <= static
+    ticks = round(summary["sim_time_s"] / TICK_S)
+    for robot in (1, 2):
+        assert frames[f"/robots/{robot}/body"] == ticks  # from the world process
+        assert rows[f"/robots/{robot}/role"] > 0  # from the robot's own process
+
+
+def test_a_team_pointed_at_no_viewer_completes_with_one_warning() -> None:
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    said: list[str] = []
+    ids = [r.id for r in resolved(COMM, 1).robots]
+    opts = TeamOptions(COMM, rtf=RTF, seed=1, timeout_s=60.0, rerun_url=url)
+    summary = run_team(opts, ids, 600.0, said.append)
+    assert summary["completed"], summary["end_reason"]
+    warned = [s for s in said if "warning" in s]
+    assert len(warned) == 1 and url in warned[0], said

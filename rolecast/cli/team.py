@@ -43,6 +43,7 @@ CONNECT_HELP = "Endpoint to connect to (repeatable), e.g. tcp/HOST:7447."
 MODE_HELP = "Zenoh mode: peer (default) or client (of a router)."
 RECORD_HELP = "Write this process's part of the run's rerun recording (.rrd) here."
 RECORDING_ID_HELP = "The run's recording id, the same in every process (default: from team, seed)."
+RERUN_URL_HELP = "Stream to the rerun viewer at this URL, e.g. rerun+http://127.0.0.1:9876/proxy."
 KEYS_HELP = (
     "A secured team's keys directory (rolecast team keys): TLS with mutual authentication on "
     "every link, and the team's access rules; tcp/ endpoints are taken as tls/."
@@ -164,6 +165,7 @@ def robot(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress, not only faults."),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
+    rerun_url: str | None = typer.Option(None, help=RERUN_URL_HELP),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
     keys: Path | None = keys_option(),
     auth: str = auth_option(),
@@ -184,7 +186,7 @@ def robot(
         lambda: team_compose.robot(
             scenario, robot_id, opts, settings, expect=_ids(expect, "--expect"),
             deadline_s=heartbeat_deadline, probe=probe, start_timeout_s=start_timeout,
-            record=record, recording_id=recording_id, cuts=cuts, rtf=rtf,
+            record=record, recording_id=recording_id, cuts=cuts, rtf=rtf, rerun_url=rerun_url,
         )
     )  # fmt: skip
     raise typer.Exit(code)
@@ -213,6 +215,7 @@ def world(
     ),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
+    rerun_url: str | None = typer.Option(None, help=RERUN_URL_HELP),
     keys: Path | None = keys_option(),
     auth: str = auth_option(),
 ) -> None:
@@ -231,7 +234,7 @@ def world(
     )
     wopts = team_compose.WorldRunOptions(
         rtf=rtf, robots=_ids(robots, "--robots"), start_timeout_s=start_timeout,
-        record=record, recording_id=recording_id,
+        record=record, recording_id=recording_id, rerun_url=rerun_url,
     )  # fmt: skip
     result = guard(lambda: team_compose.world(scenario, opts, wopts, settings))
     if summary is not None:
@@ -280,6 +283,9 @@ def team_up(
     record: Path | None = typer.Option(
         None, help="Write one rerun recording (.rrd) of the run, merged from every process."
     ),
+    rerun_url: str | None = typer.Option(
+        None, help="Stream every process to the rerun viewer at this URL (live view)."
+    ),
     robot_nice: int = typer.Option(
         10,
         callback=number("--robot-nice", 0, 19),
@@ -303,7 +309,7 @@ def team_up(
     cuts = _cuts(cut)
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
-        duration, timeout, record=record, robot_nice=robot_nice, cuts=cuts,
+        duration, timeout, record=record, rerun_url=rerun_url, robot_nice=robot_nice, cuts=cuts,
         secure=secure or keys is not None, keys=keys, auth=auth,
     )  # fmt: skip
     if auth not in ("tls", "password"):

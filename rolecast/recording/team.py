@@ -106,16 +106,17 @@ class TeamRecording:
 
 @contextlib.contextmanager
 def recorder_for(
-    path: Path | None, recording_id: str, scenario: Scenario
+    path: Path | None, recording_id: str, scenario: Scenario, url: str | None = None
 ) -> Iterator[Recorder | None]:
-    """A recorder writing `path` (None: no recording, and no rerun import), flushed on exit,
-    SIGTERM and SIGINT."""
-    if path is None:
+    """A recorder writing `path` and streaming to the rerun viewer at `url` (neither: no
+    recording, and no rerun import), flushed on exit, SIGTERM and SIGINT."""
+    if path is None and url is None:
         yield None
         return
     from rolecast.recording.recorder import Sinks, recording
 
-    with recording(Sinks(path=path), scenario, recording_id=recording_id) as recorder:
+    sinks = Sinks(path=path, url=url)
+    with recording(sinks, scenario, recording_id=recording_id) as recorder:
         yield recorder
 
 

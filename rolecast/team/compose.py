@@ -68,6 +68,7 @@ class WorldRunOptions:
     scene_period_s: float = 1.0
     record: Path | None = None  # this process's part of the run's recording
     recording_id: str | None = None  # default: the same for one team and seed everywhere
+    rerun_url: str | None = None  # stream this process's part to a running rerun viewer
 
 
 @dataclass(frozen=True)
@@ -160,8 +161,10 @@ def robot(
     recording_id: str | None = None,
     cuts: tuple[Cut, ...] = (),
     rtf: float | None = None,
+    rerun_url: str | None = None,
 ) -> int:
-    """Run one robot process to the end (recording its part in `record`); its exit code.
+    """Run one robot process to the end (recording its part in `record`, streaming it to the
+    viewer at `rerun_url`); its exit code.
 
     Without a recording the process then becomes the lean robot process (``agent.main``,
     same pid): it never returns, and the robot runs without the scenario loader in memory.
@@ -187,11 +190,11 @@ def robot(
     )
     net = robot_netem(opts.loss_p, cuts)
     launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())
-    if record is None:
+    if record is None and rerun_url is None:
         exec_robot(launch)  # does not return
     engine, netem = spec.build(), Netem(net, launch.netem_seed)
     rec_id = recording_id or default_recording_id(sc.team, opts.seed)
-    with recorder_for(record, rec_id, sc) as recorder:
+    with recorder_for(record, rec_id, sc, rerun_url) as recorder:
         hook = None if recorder is None else robot_hook(recorder, engine, netem)
         return asyncio.run(run_robot(settings, cfg, engine, netem, on_step=hook))
 
@@ -222,7 +225,7 @@ def world(
     )
     collector = Collector(replicas)
     rec_id = wopts.recording_id or default_recording_id(sc.team, opts.seed)
-    with recorder_for(wopts.record, rec_id, sc) as recorder:
+    with recorder_for(wopts.record, rec_id, sc, wopts.rerun_url) as recorder:
         on_tick = _tick_hook(binding, replicas, recorder)
         outcome = asyncio.run(
             run_world(

@@ -227,6 +227,7 @@ class TeamOptions:
     timeout_s: float | None = None
     probe: bool = False
     record: Path | None = None  # one rerun recording of the whole run (.rrd)
+    rerun_url: str | None = None  # every process streams to this running rerun viewer
     robot_nice: int = ROBOT_NICE  # robots run this much below the world's CPU priority
     cuts: tuple[Cut, ...] = ()  # links cut between two robots over a sim-time window
     log: Path | None = None  # the children's output (default: the launcher's stderr)
@@ -287,6 +288,8 @@ class Team:
         world += ["--robots", ",".join(map(str, self.ids)), "--summary", str(self.summary_path)]
         world += ["--duration", str(o.duration_s)] if o.duration_s else []
         rec = self.recording
+        live = self._live_args()
+        world += live
         if rec is not None:
             _prepare(rec, self.ids)
             world += _record_args(rec, rec.world_part())
@@ -298,9 +301,27 @@ class Team:
             argv += [*common, *expect]
             argv += [*robot_net(), "--probe"] if o.probe else robot_net()
             argv += [] if rec is None else _record_args(rec, rec.robot_part(robot))
+            argv += live
             self.robots[robot] = self.supervisor.spawn(
                 f"robot {robot}", rolecast_argv(*argv), nice=o.robot_nice
             )
+
+    def _live_args(self) -> list[str]:
+        """``--rerun-url`` for every child, and one recording id (the recording's, if any) so
+        that the viewer shows one run; a viewer that is not there is one warning line here,
+        and no child tries it."""
+        url = self.opts.rerun_url
+        if url is None:
+            return []
+        from rolecast.recording.team import new_recording_id
+        from rolecast.recording.tools import address_of, reachable
+
+        address = address_of(url)
+        if address is None or not reachable(address):
+            self.say(f"warning: no rerun viewer at {url}; the run goes on without it")
+            return []
+        rec_id = self.recording.recording_id if self.recording else new_recording_id()
+        return ["--rerun-url", url] + ([] if self.recording else ["--recording-id", rec_id])
 
     def _make_keys(self) -> Path:
         from rolecast.team.compose import resolved
