@@ -37,7 +37,11 @@ has lapsed, ``view.lease_valid`` is False, no edge enters an exclusive mode, and
 leaves one (the task's own lapse edge) is stamped at the moment the lease ended — or at the
 robot's previous step if that was later —, because the robot did nothing in between (it was
 not stepped). Peers forgotten with ``forget_peer(dead=True)`` (their process is gone) count
-for neither the confirmations nor the majority.
+for neither the confirmations nor the majority. Nor does an edge enter an exclusive mode while
+a peer this robot hears says (in its ``heard``) that it still heard, within a heartbeat
+deadline, a robot this robot has lost (`_disputed`): the lease counts only the peers a robot
+hears, so after a cut between two robots that both still hear a third, each would otherwise
+hold one (the old holder and its successor).
 """
 
 from __future__ import annotations
@@ -444,11 +448,34 @@ class RoleEngine:
         self._view.lease_valid = valid
         if valid:
             self._lapsed_s = math.inf
-            self._barred = frozenset()
+            self._barred = self._enters_exclusive if self._disputed() else frozenset()
         else:
             if self._lapsed_s == math.inf:  # it lapsed since the last step
                 self._lapsed_s = min(now_s, max(previous_s, until_s))
             self._barred = self._enters_exclusive
+
+    def _disputed(self) -> bool:
+        """A peer this robot hears still heard, within a heartbeat deadline of its latest
+        state, a robot this robot no longer hears (a loss not every peer agrees on).
+
+        A cut between two robots that both still hear a third is such a case: each loses the
+        other, each keeps a majority, and the lease alone would let each hold an exclusive
+        role (the old holder, no longer asked to be confirmed by the robot it lost, and its
+        successor). Neither enters one until the third stops hearing the lost robot too, or
+        the cut heals. The peer's word holds until a newer state of it says otherwise.
+        """
+        if not self._unheard:
+            return False
+        assert self.lease_s is not None
+        period_s = self.state_period_s or self.lease_s
+        deadline_s = self.lease_s + 2.0 * period_s  # `agent.liveness.lease_s` inverted
+        for peer, state in self._peers.items():
+            if peer in self._unheard or peer in self._dead:
+                continue
+            for robot, t_s in state.heard:
+                if robot in self._unheard and state.t_s - t_s < deadline_s:
+                    return True
+        return False
 
     # -- transitions -----------------------------------------------------------------------
 

@@ -107,3 +107,25 @@ def test_without_a_lease_nothing_changes() -> None:
     out = e.step(0.0, None, [State(2, 1, 0.0, "Follow")])
     assert e.step(9.0, None, []).transitions == () and e.mode == "Lead"
     assert all(m.heard == () for m in out.outbox if type(m) is State)
+
+
+def test_no_edge_enters_an_exclusive_mode_while_a_peer_still_hears_a_robot_it_lost() -> None:
+    """A cut between robots 1 and 2 of three, both still heard by robot 3 (team-mode chaos
+    `--replay 7:22`): robot 1 lost robot 2, so its lease no longer needs robot 2's word, and
+    robot 2 would take over robot 1's role. Neither enters an exclusive mode while robot 3's
+    latest state says it heard the other within a heartbeat deadline; then it may."""
+    deadline_s = LEASE_S + 2 * 0.1  # the engine's lease inverted (state period 0.1 s)
+
+    def third(seq: int, t_s: float, heard_2_s: float) -> State:
+        return State(3, seq, t_s, "Follow", heard=((1, t_s), (2, heard_2_s)))
+
+    e = RoleEngine(automaton(), 1, (1, 2, 3), initial="Follow", lease_s=LEASE_S)
+    e.forget_peer(2, dead=False)  # robot 1's detector lost robot 2 (the cut)
+    e.step(0.0, None, [third(1, 0.0, 0.0)])
+    assert e.mode == "Follow" and e.lease_until() > 0.0  # the lease alone would allow it
+    e.step(0.1, None, [third(2, 0.1, 0.1)])
+    assert e.mode == "Follow", "robot 3 heard robot 2 just now: robot 1 may not take the lead"
+    e.step(0.2, None, [third(3, 0.2, 0.1)])
+    assert e.mode == "Follow"
+    out = e.step(0.9, None, [third(9, 0.9, 0.1)])  # robot 3 has not heard robot 2 since 0.1
+    assert 0.9 - 0.1 >= deadline_s and e.mode == "Lead", out.transitions
