@@ -16,6 +16,31 @@ from typing import Any
 from wire.messages import Ack, Event, State
 
 PEER_KINDS: tuple[str, ...] = (State.TYPE, Event.TYPE, Ack.TYPE)
+FaultsKey = tuple[int, int] | tuple[int, int, str]  # (src, dst), or (src, dst, kind)
+# The kinds a command line's --loss applies to, by their plural names (--loss-kinds).
+LOSS_KIND_NAMES: dict[str, str] = {"events": Event.TYPE, "acks": Ack.TYPE, "states": State.TYPE}
+# The paper's Fig. 9 loses the exchange messages and their acknowledgements; the synchronous
+# state broadcasts, by which robots estimate each other, get through.
+DEFAULT_LOSS_KINDS: tuple[str, ...] = (Event.TYPE, Ack.TYPE)
+
+
+def parse_loss_kinds(text: str) -> tuple[str, ...]:
+    """'events,acks' -> ('event', 'ack'), in PEER_KINDS order; ValueError naming a bad name."""
+    names = [part.strip() for part in text.split(",")]
+    if not any(names):
+        raise ValueError(f"expected some of {','.join(LOSS_KIND_NAMES)}, got {text!r}")
+    for name in names:
+        if name not in LOSS_KIND_NAMES:
+            known = ", ".join(LOSS_KIND_NAMES)
+            raise ValueError(f"unknown message kind {name!r} (known: {known})")
+    chosen = {LOSS_KIND_NAMES[name] for name in names}
+    return tuple(kind for kind in PEER_KINDS if kind in chosen)
+
+
+def loss_kinds_text(kinds: tuple[str, ...]) -> str:
+    """('event', 'ack') -> 'events,acks': the --loss-kinds form, in a fixed order."""
+    names = {kind: name for name, kind in LOSS_KIND_NAMES.items()}
+    return ",".join(names[kind] for kind in LOSS_KIND_NAMES.values() if kind in kinds)
 
 
 def _check_number(name: str, value: float) -> None:
@@ -119,7 +144,8 @@ def _partitions(value: object) -> tuple[tuple[float, float], ...]:
 
 @dataclass(frozen=True, slots=True)
 class NetemConfig:
-    """Faults for a whole team: per link (src, dst) over per message kind over the default.
+    """Faults for a whole team: per link and kind (src, dst, kind) over per link (src, dst) over
+    per message kind over the default.
 
     If `loss_until_s` is set, every fault (loss, delay, duplication, reordering, partitions)
     stops at that sim time, so a test can check that a protocol completes once the network
@@ -128,7 +154,7 @@ class NetemConfig:
 
     default: LinkFaults = field(default_factory=LinkFaults)
     per_kind: Mapping[str, LinkFaults] = field(default_factory=dict)
-    per_link: Mapping[tuple[int, int], LinkFaults] = field(default_factory=dict)
+    per_link: Mapping[FaultsKey, LinkFaults] = field(default_factory=dict)
     loss_until_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -157,9 +183,22 @@ class NetemConfig:
         """Independent loss with probability loss_p on every link and kind."""
         return cls(default=LinkFaults(loss_p=loss_p), loss_until_s=loss_until_s)
 
+    @classmethod
+    def lossy_kinds(
+        cls, loss_p: float, kinds: tuple[str, ...], *, loss_until_s: float | None = None
+    ) -> NetemConfig:
+        """Independent loss with probability loss_p on every link, for the message kinds
+        named (the others get through); every kind named: `lossy`, the same streams."""
+        if set(kinds) >= set(PEER_KINDS):
+            return cls.lossy(loss_p, loss_until_s=loss_until_s)
+        per_kind = {kind: LinkFaults(loss_p=loss_p) for kind in kinds}
+        return cls(per_kind=per_kind, loss_until_s=loss_until_s)
+
     def faults_for(self, src: int, dst: int, kind: str) -> LinkFaults:
         """The faults of link src -> dst for messages of `kind`."""
-        faults = self.per_link.get((src, dst))
+        faults = self.per_link.get((src, dst, kind))
+        if faults is None:
+            faults = self.per_link.get((src, dst))
         if faults is None:
             faults = self.per_kind.get(kind, self.default)
         return faults
@@ -179,8 +218,12 @@ def _check_faults(name: str, faults: object) -> None:
 def _check_link(link: object) -> None:
     ok = (
         isinstance(link, tuple)
-        and len(link) == 2
-        and all(type(end) is int and end >= 0 for end in link)
+        and len(link) in (2, 3)
+        and all(type(end) is int and end >= 0 for end in link[:2])
+        and (len(link) == 2 or link[2] in PEER_KINDS)
     )
     if not ok:
-        raise ValueError(f"per_link: key must be a (src, dst) pair of robot ids, got {link!r}")
+        raise ValueError(
+            f"per_link: key must be a (src, dst) pair of robot ids or (src, dst, kind), "
+            f"got {link!r}"
+        )

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any
 
+from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.generate import generate, scenario_of
 from rolecast.chaos.invariants import Violation, needed, safety, survivors
@@ -94,7 +95,11 @@ def execute(drawn: Drawn, seed: int, limit_s: float | None = None) -> WorldRun:
     """Run the drawn scenario and faults in bench mode."""
     plan, team = drawn.plan, list(range(1, drawn.gen.team + 1))
     until_s = limit_s or drawn.limit_s
-    opts = RunOptions(seed=seed, loss_p=fl.state_loss_p(plan), duration_s_max=until_s)
+    # The network is the plan's; loss_p is its state kind's loss, which sizes the heartbeat
+    # deadline and the leases (RunOptions.state_loss_p) as team mode would.
+    opts = RunOptions(
+        seed=seed, loss_p=fl.state_loss_p(plan), duration_s_max=until_s, loss_kinds=PEER_KINDS
+    )
     sc = scenario_of(drawn.gen)  # the world's own time limit: the run's, not the file's
     return run(
         sc.model_copy(update={"duration_s_max": max(until_s, sc.duration_s_max)}),

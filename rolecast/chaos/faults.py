@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from random import Random
 
-from netem.faults import PEER_KINDS, GilbertElliott, LinkFaults, NetemConfig
+from netem.faults import PEER_KINDS, FaultsKey, GilbertElliott, LinkFaults, NetemConfig
 from rolecast.chaos.model import Generated, r2
 from wire.messages import Event, State
 
@@ -256,7 +256,7 @@ def _kind_faults(plan: FaultPlan, kind: str) -> LinkFaults:
 def netem_config(plan: FaultPlan, team: list[int]) -> NetemConfig:
     """The plan's network faults as netem's config for this team."""
     per_kind = {kind: _kind_faults(plan, kind) for kind in PEER_KINDS}
-    per_link = {}
+    per_link: dict[FaultsKey, LinkFaults] = {}
     for src in team:
         for dst in team:
             windows = [

@@ -19,7 +19,9 @@ if TYPE_CHECKING:
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 SEED_HELP = "Seed for the scenario's random placements."
-LOSS_HELP = "Message loss probability."
+LOSS_HELP = "Message loss probability (of the --loss-kinds)."
+LOSS_KINDS_HELP = "What --loss applies to: some of events,acks,states (paper: events,acks)."
+LOSS_KINDS_DEFAULT = "events,acks"
 TAU_HELP = "Reallocation threshold τ (search)."
 RTF_HELP = "Real-time factor: sim seconds per wall s."
 DURATION_HELP = "Sim seconds after which the run ends."
@@ -86,6 +88,23 @@ def number(
 
 
 DURATION = number("--duration", 0, above=True)
+
+
+def loss_kinds(text: str) -> tuple[str, ...]:
+    """The message kinds of a --loss-kinds value, or one line naming the option and exit 2."""
+    from netem.faults import parse_loss_kinds
+
+    try:
+        return parse_loss_kinds(text)
+    except ValueError as exc:
+        fail(f"--loss-kinds: {exc}", EXIT_BAD_INPUT)
+
+
+def check_loss_kinds(text: str | None) -> str | None:
+    """A typer callback for --loss-kinds: the value as given, once it parses (else exit 2)."""
+    if text is not None:
+        loss_kinds(text)
+    return text
 
 
 def load_or_exit(path: Path, seed: int) -> Scenario:

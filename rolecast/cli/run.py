@@ -13,8 +13,12 @@ from rolecast.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     LOSS_HELP,
+    LOSS_KINDS_DEFAULT,
+    LOSS_KINDS_HELP,
     TAU_HELP,
     Comm,
+    check_loss_kinds,
+    loss_kinds,
     number,
     print_trace,
 )
@@ -35,6 +39,9 @@ def run(
     scenario: str = typer.Argument(..., help="A scenario file, or the example 'relay'."),
     seed: int = typer.Option(1, help="Root seed of the run."),
     loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    kinds: str = typer.Option(
+        LOSS_KINDS_DEFAULT, "--loss-kinds", callback=check_loss_kinds, help=LOSS_KINDS_HELP
+    ),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     tau: float | None = typer.Option(None, callback=number("--tau", 0), help=TAU_HELP),
     robots: int = typer.Option(
@@ -58,15 +65,17 @@ def run(
         if sinks.any():
             typer.echo(f"error: {scenario}: recording needs a scenario file (a world)", err=True)
             raise typer.Exit(EXIT_BAD_INPUT)
-        summary = _run_relay(seed, loss, robots, loss_until)
+        summary = _run_relay(seed, loss, loss_kinds(kinds), robots, loss_until)
     else:
-        summary = _run_scenario(Path(scenario), seed, loss, comm, tau, sinks)
+        lossy = (loss, loss_kinds(kinds))
+        summary = _run_scenario(Path(scenario), seed, lossy, comm, tau, sinks)
     if as_json:
         typer.echo(json.dumps(summary))
     else:
         print_trace(summary)
     if not summary["completed"] or summary["two_leaders"] or summary.get("dropped"):
         argv = ["rolecast", "run", scenario, "--seed", str(seed), "--loss", str(loss)]
+        argv += [] if kinds == LOSS_KINDS_DEFAULT else ["--loss-kinds", kinds]
         if scenario in EXAMPLES:
             argv += ["--robots", str(robots)]
         argv += [] if comm is None else ["--comm", comm.value]
@@ -76,16 +85,25 @@ def run(
         raise typer.Exit(EXIT_FAILED)
 
 
-def _run_relay(seed: int, loss: float, robots: int, loss_until: float | None) -> dict[str, Any]:
+def _run_relay(
+    seed: int, loss: float, kinds: tuple[str, ...], robots: int, loss_until: float | None
+) -> dict[str, Any]:
     from rolecast.sim.relay_run import RelayConfig
     from rolecast.sim.relay_run import run as run_relay
 
-    cfg = RelayConfig(robots=robots, seed=seed, loss_p=loss, loss_until_s=loss_until)
+    cfg = RelayConfig(
+        robots=robots, seed=seed, loss_p=loss, loss_kinds=kinds, loss_until_s=loss_until
+    )
     return run_relay(cfg)[1]
 
 
 def _run_scenario(
-    path: Path, seed: int, loss: float, comm: Comm | None, tau: float | None, sinks: Sinks
+    path: Path,
+    seed: int,
+    lossy: tuple[float, tuple[str, ...]],
+    comm: Comm | None,
+    tau: float | None,
+    sinks: Sinks,
 ) -> dict[str, Any]:
     from rolecast.recording.recorder import RecordingError, recording
     from rolecast.sim.world_run import RunOptions, run
@@ -96,7 +114,14 @@ def _run_scenario(
         for problem in exc.problems:
             typer.echo(f"{exc.source}: {problem}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
-    opts = RunOptions(seed=seed, loss_p=loss, comm=None if comm is None else comm.value, tau=tau)
+    loss, kinds = lossy
+    opts = RunOptions(
+        seed=seed,
+        loss_p=loss,
+        loss_kinds=kinds,
+        comm=None if comm is None else comm.value,
+        tau=tau,
+    )
     try:
         with recording(sinks, sc) as recorder:
             summary = run(sc, opts, recorder=recorder).summary

@@ -13,8 +13,22 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail, number
-from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
+from netem.faults import loss_kinds_text
+from rolecast.cli.common import (
+    EXIT_BAD_INPUT,
+    LOSS_KINDS_DEFAULT,
+    check_numbers,
+    fail,
+    loss_kinds,
+    number,
+)
+from rolecast.experiments.plots import (
+    SERIES_COLORS,
+    interval_plot,
+    mean_ci95,
+    series_plot,
+    wilson95,
+)
 from rolecast.experiments.sweep import (
     DaskExecutor,
     Executor,
@@ -82,32 +96,61 @@ def loss(
     ),
     out: Path = typer.Option(Path("out/loss"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+    kinds: list[str] = typer.Option(
+        [LOSS_KINDS_DEFAULT],
+        "--loss-kinds",
+        help="Message kinds lost: some of events,acks,states (default: the paper's, "
+        "events,acks). Repeatable: one pair of series per value.",
+    ),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
     values = _check(scenario, "--rates", rates, 0.0, 1.0)
+    variants = list(dict.fromkeys(loss_kinds_text(loss_kinds(text)) for text in kinds))
     todo = [
         Job(
-            (("comm", comm), ("loss", f"{rate:g}"), ("seed", str(seed))),
+            (("comm", comm), ("loss_kinds", lost), ("loss", f"{rate:g}"), ("seed", str(seed))),
             str(scenario),
             seed,
             loss_p=rate,
             comm=comm,
+            loss_kinds=loss_kinds(lost),
         )
+        for lost in variants
         for comm in ("explicit", "implicit")
         for rate in values
         for seed in range(1, runs + 1)
     ]
     rows = _run(todo, out, _executor(jobs, scheduler))
-    series = _by(rows, "comm", "loss", "sim_time_s", only_completed=True)
+    series, styles = _loss_series(rows, variants)
     png = series_plot(
         series,
         out / "completion_vs_loss.png",
         xlabel="message loss rate",
         ylabel="completion time [s]",
         title="Completion time vs loss (mean, 95% CI)",
+        styles=styles,
     )
     _table(series, "loss", rows)
     typer.echo(f"plot: {png}")
+
+
+def _loss_series(
+    rows: list[dict[str, str]], variants: list[str]
+) -> tuple[dict[str, dict[float, list[float]]], dict[str, dict[str, str]]]:
+    """Completion times by comm mode (and lost kinds, if more than one variant), of the
+    variants asked for; a line style per series (the first variant solid, others dashed)."""
+    series: dict[str, dict[float, list[float]]] = {}
+    styles: dict[str, dict[str, str]] = {}
+    for i, lost in enumerate(variants):
+        mine = [row for row in rows if row.get("loss_kinds") == lost]
+        times = _by(mine, "comm", "loss", "sim_time_s", only_completed=True)
+        for comm, by_x in sorted(times.items()):
+            name = comm if len(variants) == 1 else f"{comm} ({lost.replace(',', ', ')} lost)"
+            series[name] = by_x
+            styles[name] = {"linestyle": "-" if i == 0 else "--"}
+            if comm in SERIES_COLORS:
+                styles[name]["color"] = SERIES_COLORS[comm]
+    return series, styles
 
 
 def _by(

@@ -22,10 +22,14 @@ from rolecast.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
     LOSS_HELP,
+    LOSS_KINDS_DEFAULT,
+    LOSS_KINDS_HELP,
     RTF_HELP,
     Comm,
+    check_loss_kinds,
     fail,
     guard,
+    loss_kinds,
     number,
     print_trace,
 )
@@ -98,6 +102,9 @@ def robot(
         help="The world's real-time factor (bounds sim times).",
     ),
     loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    kinds: str = typer.Option(
+        LOSS_KINDS_DEFAULT, "--loss-kinds", callback=check_loss_kinds, help=LOSS_KINDS_HELP
+    ),
     seed: int = typer.Option(1, help="Root seed of the run (the same for every process)."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     expect: str | None = typer.Option(None, help="Peers to wait for, e.g. 1,2 (default all)."),
@@ -127,7 +134,8 @@ def robot(
     configure_logging(logging.INFO if verbose else logging.WARNING)
     cuts = _cuts(cut)
     settings = _settings(mode, [] if mode == "client" else listen, connect)
-    opts = RunOptions(seed=seed, loss_p=loss, comm=comm.value if comm else None)
+    exchange = comm.value if comm else None
+    opts = RunOptions(seed=seed, loss_p=loss, loss_kinds=loss_kinds(kinds), comm=exchange)
     code = guard(
         lambda: team_compose.robot(
             scenario, robot_id, opts, settings, expect=_ids(expect, "--expect"),
@@ -146,6 +154,9 @@ def world(
     mode: str = typer.Option("peer", help=MODE_HELP),
     loss: float = typer.Option(
         0.0, callback=number("--loss", 0, 1), help="The robots' loss (for the summary)."
+    ),
+    kinds: str = typer.Option(
+        LOSS_KINDS_DEFAULT, "--loss-kinds", callback=check_loss_kinds, help=LOSS_KINDS_HELP
     ),
     seed: int = typer.Option(1, help="Root seed of the run (the same for every process)."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
@@ -172,7 +183,11 @@ def world(
     configure_logging(logging.INFO)
     settings = _settings(mode, [] if mode == "client" else listen, connect)
     opts = RunOptions(
-        seed=seed, loss_p=loss, comm=comm.value if comm else None, duration_s_max=duration
+        seed=seed,
+        loss_p=loss,
+        loss_kinds=loss_kinds(kinds),
+        comm=comm.value if comm else None,
+        duration_s_max=duration,
     )
     wopts = team_compose.WorldRunOptions(
         rtf=rtf, robots=_ids(robots, "--robots"), start_timeout_s=start_timeout,
@@ -211,6 +226,9 @@ def team_up(
         1.0, callback=number("--rtf", 0.01), help="Real-time factor of the world."
     ),
     loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    kinds: str = typer.Option(
+        LOSS_KINDS_DEFAULT, "--loss-kinds", callback=check_loss_kinds, help=LOSS_KINDS_HELP
+    ),
     seed: int = typer.Option(1, help="Root seed of the run."),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     use_router: bool = typer.Option(False, "--router", help="Route through a Zenoh router."),
@@ -237,6 +255,7 @@ def team_up(
     opts = TeamOptions(
         scenario, robots, rtf, loss, seed, use_router, comm.value if comm else None,
         duration, timeout, record=record, robot_nice=robot_nice, cuts=cuts,
+        loss_kinds=loss_kinds(kinds),
     )  # fmt: skip
     sc = guard(lambda: resolved(scenario, seed))
     ids = sorted(r.id for r in sc.robots)
@@ -252,6 +271,7 @@ def team_up(
     _print(summary, as_json)
     if _failed(summary):
         argv = ["rolecast", "team", "up", str(scenario), "--seed", str(seed), "--loss", str(loss)]
+        argv += [] if kinds == LOSS_KINDS_DEFAULT else ["--loss-kinds", kinds]
         argv += ["--rtf", str(rtf)] + (["--robots", str(robots)] if robots else [])
         argv += [arg for c in cuts for arg in ("--cut", c.arg())]
         typer.echo(f"run failed; reproduce with: {shlex.join(argv)}", err=True)

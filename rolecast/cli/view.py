@@ -16,7 +16,18 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, LOSS_HELP, TAU_HELP, Comm, number
+from rolecast.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    LOSS_HELP,
+    LOSS_KINDS_DEFAULT,
+    LOSS_KINDS_HELP,
+    TAU_HELP,
+    Comm,
+    check_loss_kinds,
+    loss_kinds,
+    number,
+)
 from scenarios import ScenarioError, load_scenario
 
 if TYPE_CHECKING:
@@ -71,6 +82,12 @@ def replay(
     scenario: Path = typer.Argument(..., help="The scenario file of the run."),
     seed: int | None = typer.Option(None, help="Root seed (default: the --from run's, else 1)."),
     loss: float | None = typer.Option(None, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    kinds: str | None = typer.Option(
+        None,
+        "--loss-kinds",
+        callback=check_loss_kinds,
+        help=LOSS_KINDS_HELP + " Default: the --from run's, else events,acks.",
+    ),
     comm: Comm | None = typer.Option(None, help="Role exchange: explicit or implicit."),
     tau: float | None = typer.Option(None, callback=number("--tau", 0), help=TAU_HELP),
     trace_hash: str | None = typer.Option(None, help="The trace hash the run must give."),
@@ -85,6 +102,7 @@ def replay(
     opts = {
         "seed": seed if seed is not None else int(ref.get("seed", 1)),
         "loss_p": loss if loss is not None else float(ref.get("loss", 0.0)),
+        "loss_kinds": loss_kinds(kinds or _kinds_of(ref)),
         "comm": comm.value if comm is not None else ref.get("comm"),
         "tau": tau,
     }
@@ -100,6 +118,14 @@ def replay(
     s = first.summary
     transitions = len(first.bench.trace.transitions)
     typer.echo(f"identical: trace {s['trace_hash']} ({transitions} transitions, seed {s['seed']})")
+
+
+def _kinds_of(ref: dict[str, Any]) -> str:
+    """The --from run's loss kinds; a summary written before it had them lost every kind."""
+    if not ref:
+        return LOSS_KINDS_DEFAULT
+    kinds = ref.get("loss_kinds", "events,acks,states")
+    return kinds if isinstance(kinds, str) else LOSS_KINDS_DEFAULT
 
 
 def _reference(path: Path) -> dict[str, Any]:

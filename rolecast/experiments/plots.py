@@ -74,13 +74,15 @@ def series_plot(
     xlabel: str,
     ylabel: str,
     title: str,
+    styles: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
-    """Mean ± 95% CI of each series over x; series maps a name to {x: [values]}."""
+    """Mean ± 95% CI of each series over x; series maps a name to {x: [values]} (styles: a
+    series' line style, as matplotlib's keywords, e.g. color and linestyle)."""
     intervals = {
         name: {x: _around(*mean_ci95(values)) for x, values in by_x.items()}
         for name, by_x in series.items()
     }
-    return interval_plot(intervals, out, xlabel=xlabel, ylabel=ylabel, title=title)
+    return interval_plot(intervals, out, xlabel=xlabel, ylabel=ylabel, title=title, styles=styles)
 
 
 def _around(mean: float, half: float) -> tuple[float, float, float]:
@@ -157,8 +159,10 @@ def interval_plot(
     xlabel: str,
     ylabel: str,
     title: str,
+    styles: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path:
-    """Each series' value with its (asymmetric) interval over x: {name: {x: (y, low, high)}}."""
+    """Each series' value with its (asymmetric) interval over x: {name: {x: (y, low, high)}}
+    (styles: a series' line style, as matplotlib's keywords)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for name, by_x in series.items():
@@ -166,8 +170,8 @@ def interval_plot(
         ys = [by_x[x][0] for x in xs]
         below = [by_x[x][0] - by_x[x][1] for x in xs]
         above = [by_x[x][2] - by_x[x][0] for x in xs]
-        color = SERIES_COLORS.get(name)
-        ax.errorbar(xs, ys, yerr=[below, above], marker="o", capsize=3, label=name, color=color)
+        style = {"color": SERIES_COLORS.get(name), **(styles or {}).get(name, {})}
+        ax.errorbar(xs, ys, yerr=[below, above], marker="o", capsize=3, label=name, **style)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
+from netem.faults import DEFAULT_LOSS_KINDS
+
 J = TypeVar("J")  # a job: any picklable item a worker can run
 
 
@@ -53,6 +55,7 @@ class Job:
     comm: str | None = None
     tau: float | None = None
     params: dict[str, Any] = field(default_factory=dict)
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS  # the message kinds loss_p applies to
 
     def key_str(self) -> tuple[str, ...]:
         """The key as strings, as it reads back from the CSV."""
@@ -82,7 +85,12 @@ def run_job(job: Job) -> dict[str, Any]:
     from rolecast.sim.world_run import RunOptions, run_file
 
     opts = RunOptions(
-        seed=job.seed, loss_p=job.loss_p, comm=job.comm, tau=job.tau, params=dict(job.params)
+        seed=job.seed,
+        loss_p=job.loss_p,
+        loss_kinds=job.loss_kinds,
+        comm=job.comm,
+        tau=job.tau,
+        params=dict(job.params),
     )
     summary = run_file(Path(job.scenario), opts).summary
     row: dict[str, Any] = dict(job.key)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from agent.engine import RoleEngine
 from agent.tasks import relay
-from netem.faults import LinkFaults, NetemConfig
+from netem.faults import DEFAULT_LOSS_KINDS, LinkFaults, NetemConfig, loss_kinds_text
 from netem.net import Netem
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench, BenchResult
@@ -21,6 +21,7 @@ class RelayConfig:
     robots: int = 4
     seed: int = 1
     loss_p: float = 0.0
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS  # the kinds loss_p applies to
     duplicate_p: float = 0.0
     reorder_p: float = 0.0
     loss_until_s: float | None = None
@@ -48,12 +49,13 @@ def build_bench(cfg: RelayConfig) -> Bench:
             seed=child_seed(cfg.seed, "robot", robot),
         )
     faults = LinkFaults(
-        loss_p=cfg.loss_p,
         duplicate_p=cfg.duplicate_p,
         reorder_p=cfg.reorder_p,
         jitter_s=cfg.dt_s if cfg.reorder_p else 0.0,
     )
-    netem = Netem(NetemConfig(faults, loss_until_s=cfg.loss_until_s), child_seed(cfg.seed, "net"))
+    lossy = {kind: replace(faults, loss_p=cfg.loss_p) for kind in cfg.loss_kinds}
+    config = NetemConfig(faults, lossy, loss_until_s=cfg.loss_until_s)
+    netem = Netem(config, child_seed(cfg.seed, "net"))
     return Bench("relay", engines, netem, cfg.dt_s)
 
 
@@ -81,6 +83,7 @@ def summarize(cfg: RelayConfig, bench: Bench, result: BenchResult) -> dict[str, 
         "seed": cfg.seed,
         "robots": cfg.robots,
         "loss": cfg.loss_p,
+        "loss_kinds": loss_kinds_text(cfg.loss_kinds),
         "leader_changes": len(leads),
         "two_leaders": len(overlaps),
         "role_changes": trace.role_changes(),

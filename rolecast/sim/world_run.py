@@ -26,16 +26,17 @@ it waits in its receiver and reaches its engine, all at once, on the first tick 
 ``end_s``, when it resumes with its old state. Its peers notice as team mode's failure
 detector would: once it has been paused for the heartbeat deadline that team mode gives the
 run (`agent.liveness.heartbeat_deadline_s` of its state period, or the robot shell's heartbeat
-period for a task that broadcasts no states, at the run's ``loss_p``), every running robot
+period for a task that broadcasts no states, at the run's ``state_loss_p``), every running robot
 gets ``peer_lost`` and forgets it; when it resumes they hear it again and take its broadcasts
 afresh, as team mode's detector takes it back. A robot that resumes learns, at its next step,
 of the robots lost meanwhile (killed, or paused past the deadline and not yet back). The
 binding's hooks see a paused robot's engine as it stands; ``paused`` in the summary lists
 ``[robot, start_s, end_s, detected]``. A robot may not be both killed and paused.
 
-*The network* is ``NetemConfig(LinkFaults(loss_p=opts.loss_p))`` unless ``netem`` gives a
-whole `NetemConfig` (loss per message kind, bursts, delay, partitions, ...). Without ``pause``
-and ``netem`` a run is exactly as before.
+*The network* is ``opts.netem()`` (independent loss ``opts.loss_p`` on the message kinds in
+``opts.loss_kinds``; by default the events and acks, not the state broadcasts) unless
+``netem`` gives a whole `NetemConfig` (loss per message kind, bursts, delay, partitions, ...).
+Without ``pause`` and ``netem`` a run is exactly as before.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from typing import Any, Protocol
 from agent.automaton.model import EdgeKind
 from agent.engine import RoleEngine, StepResult, Transition
 from agent.liveness import heartbeat_deadline_s, lease_s
-from netem.faults import LinkFaults, NetemConfig
+from netem.faults import NetemConfig, loss_kinds_text
 from netem.net import Netem
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
@@ -114,7 +115,7 @@ def run(
     binding = binding_for(sc)
     engines = binding.engines(sc, opts)
     binding.attach(world, engines)
-    config = netem if netem is not None else NetemConfig(LinkFaults(loss_p=opts.loss_p))
+    config = netem if netem is not None else opts.netem()
     bench = Bench(
         sc.team,
         engines,
@@ -197,7 +198,7 @@ def _overlaps_of_the_living(
 def _deadline_s(engines: Mapping[int, RoleEngine], opts: RunOptions) -> float:
     """The heartbeat deadline team mode would give this run (rolecast.team.compose.robot)."""
     period_s = next(iter(engines.values())).state_period_s or SHELL_HEARTBEAT_PERIOD_S
-    return heartbeat_deadline_s(period_s, opts.loss_p)
+    return heartbeat_deadline_s(period_s, opts.state_loss_p)
 
 
 class _Kills:
@@ -358,6 +359,7 @@ def summarize(
         "sim_time_s": round(end_s, 6),
         "seed": opts.seed,
         "loss": opts.loss_p,
+        "loss_kinds": loss_kinds_text(opts.loss_kinds),
         "leader_changes": max(0, sum(1 for c in changes if c[3] == "Lead") - 1),
         "reallocations": sum(1 for t in trace.transitions if t.kind is EdgeKind.REALLOCATION),
         "two_leaders": len(overlaps),

@@ -21,9 +21,11 @@ from typing import Any
 from agent.automaton.model import Value, View
 from agent.engine import RoleEngine
 from agent.spec import EngineSpec, build_all
+from netem.faults import DEFAULT_LOSS_KINDS, NetemConfig
 from rolecast.seeds import child_seed
 from scenarios.schema import Scenario
 from wire.body import Observation
+from wire.messages import State
 from world.sim import WorldSim
 
 Point = tuple[float, float]
@@ -32,7 +34,11 @@ Initial = Callable[..., tuple[str, Mapping[str, Value]]]
 
 @dataclass(frozen=True)
 class RunOptions:
-    """What a command line may change about a run."""
+    """What a command line may change about a run.
+
+    ``loss_p`` applies to the message kinds in ``loss_kinds`` (``wire.messages`` TYPEs); by
+    default the paper's: the exchange events and their acks, not the state broadcasts.
+    """
 
     seed: int = 1
     loss_p: float = 0.0
@@ -40,6 +46,16 @@ class RunOptions:
     tau: float | None = None
     duration_s_max: float | None = None
     params: dict[str, Any] = field(default_factory=dict)
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS
+
+    @property
+    def state_loss_p(self) -> float:
+        """The state broadcasts' loss: heartbeat deadlines and leases are sized by it."""
+        return self.loss_p if State.TYPE in self.loss_kinds else 0.0
+
+    def netem(self) -> NetemConfig:
+        """The network of a run with these options: loss_p on the kinds in loss_kinds."""
+        return NetemConfig.lossy_kinds(self.loss_p, self.loss_kinds)
 
 
 class Binding:

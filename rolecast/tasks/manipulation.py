@@ -135,8 +135,8 @@ class ManipulationBinding(Binding):
     def specs(self, sc: Scenario, opts: RunOptions) -> dict[int, EngineSpec]:
         """Every robot's manipulation engine, as data."""
         # News of the leader is stale once a failure detector would call the silence a
-        # loss of the leader rather than of messages (the heartbeat deadline at this loss).
-        stale_s = heartbeat_deadline_s(STATE_PERIOD_S, opts.loss_p)
+        # loss of the leader rather than of messages (the heartbeat deadline at the states' loss).
+        stale_s = heartbeat_deadline_s(STATE_PERIOD_S, opts.state_loss_p)
         given = {"comm": opts.comm, "estimate_stale_s": stale_s, **opts.params}
         params = engine_params(sc, given)
         team = params["team"]

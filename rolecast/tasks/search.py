@@ -117,7 +117,7 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
         "robot_radius_m": rtype.diameter_m / 2,
         "reach_m": sc.arm_of(robot).rest_length_m,
         "sensing_m": rtype.sensing_radius_m,
-        "lease_s": _lease_s(opts.loss_p),
+        "lease_s": _lease_s(opts.state_loss_p),
     }
     config = make_config({"v_max": max([o.v for o in sc.objects], default=1.0), **given, **facts})
     return {"cfg": config, "deadlock_s": deadlock_s}
@@ -125,7 +125,7 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
 
 def _lease_s(loss_p: float) -> float:
     """The lease on a robot's claims (`agent.tasks.search.lease`) for the heartbeat deadline
-    team mode's failure detector (and bench runs with pauses) use at this loss rate."""
+    team mode's failure detector (and bench runs with pauses) use at the heartbeats' loss rate."""
     return lease_s(heartbeat_deadline_s(HEARTBEAT_PERIOD_S, loss_p), HEARTBEAT_PERIOD_S)
 
 

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 from agent.liveness import heartbeat_deadline_s
 from agent.main import RobotLaunch, exec_robot
 from agent.process import HEARTBEAT_PERIOD_S, RobotConfig, run_robot
-from netem.faults import LinkFaults, NetemConfig
+from netem.faults import DEFAULT_LOSS_KINDS, PEER_KINDS, FaultsKey, LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.recording.team import default_recording_id, recorder_for, robot_hook
 from rolecast.seeds import child_seed
@@ -118,15 +118,22 @@ def check_cuts(cuts: Iterable[Cut], team: Iterable[int], source: object) -> None
             raise TeamError(f"--cut: {cut.arg()}: robots must be in {source} (robots: {ids})")
 
 
-def robot_netem(loss_p: float, cuts: Iterable[Cut] = ()) -> NetemConfig:
-    """A robot's lossy layer: independent loss on every link, and the cut links' windows."""
-    base = LinkFaults(loss_p=loss_p)
+def robot_netem(
+    loss_p: float, cuts: Iterable[Cut] = (), kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS
+) -> NetemConfig:
+    """A robot's lossy layer: independent loss on every link for the message kinds named, and
+    the cut links' windows (every kind)."""
+    base = NetemConfig.lossy_kinds(loss_p, kinds)
     windows: dict[tuple[int, int], list[tuple[float, float]]] = {}
     for cut in cuts:
         for link in ((cut.a, cut.b), (cut.b, cut.a)):
             windows.setdefault(link, []).append((cut.start_s, cut.end_s))
-    per_link = {link: replace(base, partitions=tuple(w)) for link, w in windows.items()}
-    return NetemConfig(base, per_link=per_link)
+    per_link: dict[FaultsKey, LinkFaults] = {
+        (src, dst, kind): replace(base.faults_for(src, dst, kind), partitions=tuple(w))
+        for (src, dst), w in windows.items()
+        for kind in PEER_KINDS
+    }
+    return NetemConfig(base.default, base.per_kind, per_link)
 
 
 def resolved(path: Path, seed: int) -> Scenario:
@@ -171,13 +178,13 @@ def robot(
         team=sc.team,
         robot=robot_id,
         expect=tuple(p for p in (expect or spec.team) if p != robot_id),
-        deadline_s=deadline_s or heartbeat_deadline_s(period_s, opts.loss_p),
+        deadline_s=deadline_s or heartbeat_deadline_s(period_s, opts.state_loss_p),
         start_timeout_wall_s=start_timeout_s,
         probe=probe,
         mirror=binding.mirrored,  # what the world's replica of this engine must see
         rtf=rtf,
     )
-    net = robot_netem(opts.loss_p, cuts)
+    net = robot_netem(opts.loss_p, cuts, opts.loss_kinds)
     launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())
     if record is None:
         exec_robot(launch)  # does not return

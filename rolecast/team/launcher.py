@@ -52,6 +52,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+from netem.faults import DEFAULT_LOSS_KINDS, loss_kinds_text
 from wire.zenoh_bus import free_port
 
 if TYPE_CHECKING:
@@ -225,6 +226,7 @@ class TeamOptions:
     robot_nice: int = ROBOT_NICE  # robots run this much below the world's CPU priority
     cuts: tuple[Cut, ...] = ()  # links cut between two robots over a sim-time window
     log: Path | None = None  # the children's output (default: the launcher's stderr)
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS  # the message kinds `loss` applies to
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -268,6 +270,7 @@ class Team:
         """Start the router (if asked), the world and the robots."""
         o = self.opts
         common = ["--seed", str(o.seed), "--loss", str(o.loss)]
+        common += ["--loss-kinds", loss_kinds_text(o.loss_kinds)]
         common += ["--comm", o.comm] if o.comm else []
         world_net, robot_net = self._network()
         world = ["world", str(o.scenario), "--rtf", str(o.rtf), *common, *world_net]

@@ -35,6 +35,7 @@ from agent.engine import EngineEvent, RoleEngine, Transition
 from agent.latency import Histogram
 from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.process import HEARTBEAT_PERIOD_S
+from netem.faults import loss_kinds_text
 from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
 from wire.guard import drops_from
@@ -350,7 +351,7 @@ def _end_the_silent(
 def _lease_of(replicas: Mapping[int, RoleEngine], opts: RunOptions) -> float:
     """The lease the robots hold exclusive roles on (`agent.process` sets it so)."""
     period_s = next(iter(replicas.values())).state_period_s or HEARTBEAT_PERIOD_S
-    return lease_s(heartbeat_deadline_s(period_s, opts.loss_p), period_s)
+    return lease_s(heartbeat_deadline_s(period_s, opts.state_loss_p), period_s)
 
 
 def summarize(
@@ -377,6 +378,7 @@ def summarize(
         "sim_time_s": round(end_s, 6),
         "seed": opts.seed,
         "loss": opts.loss_p,
+        "loss_kinds": loss_kinds_text(opts.loss_kinds),
         "leader_changes": max(0, sum(1 for c in changes if c[3] == "Lead") - 1),
         "two_leaders": len(overlaps),
         "dropped": outcome.drops,
