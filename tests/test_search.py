@@ -121,6 +121,7 @@ def test_constructed_deadlock_is_detected_well_before_the_timeout(tmp_path: Path
     s = run(path, 1).summary
     assert s["end_reason"] == "deadlocked" and s["deadlock_by"] == "supervisor"
     assert s["deadlocked"] and not s["completed"]
+    assert s["deadlock_kind"] == "mechanism"  # each robot an AttachLead waiting for another
     assert s["sim_time_s"] < 60.0  # the timeout is 600 s
     waits = s["waiting"]
     assert sorted(waits) == ["0", "1", "2", "3"]

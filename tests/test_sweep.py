@@ -128,18 +128,36 @@ def test_a_csv_from_before_deadlock_by_resumes_and_gains_the_column(tmp_path: Pa
 
 def test_a_run_row_carries_the_detector_or_nothing() -> None:
     ok = run_job(Job((("tau", "0"), ("seed", "1")), str(SMALL), 1, tau=0.0))
-    assert ok["completed"] is True and ok["deadlock_by"] == ""
+    assert ok["completed"] is True and ok["deadlock_by"] == "" and ok["deadlock_kind"] == ""
     assert list(ok)[:5] == ["tau", "seed", "completed", "deadlocked", "deadlock_by"]
 
 
-def test_the_tau_table_splits_deadlocks_by_detector(tmp_path: Path) -> None:
+def test_the_tau_table_splits_deadlocks_by_detector_and_kind(tmp_path: Path) -> None:
     base = {"completed": "False", "deadlocked": "True", "sim_time_s": "50.0"}
     done = {"completed": "True", "deadlocked": "False", "deadlock_by": "", "sim_time_s": "80.0"}
     rows = [
-        {"tau": "0", "seed": "1", **base, "deadlock_by": "supervisor"},
+        {
+            "tau": "0",
+            "seed": "1",
+            **base,
+            "deadlock_by": "supervisor",
+            "deadlock_kind": "mechanism",
+        },
         {"tau": "0", "seed": "2", **done},
-        {"tau": "0.8", "seed": "1", **base, "deadlock_by": "timeout"},
-        {"tau": "0.8", "seed": "2", **base, "deadlock_by": "supervisor"},
+        {
+            "tau": "0.8",
+            "seed": "1",
+            **base,
+            "deadlock_by": "timeout",
+            "deadlock_kind": "navigation",
+        },
+        {
+            "tau": "0.8",
+            "seed": "2",
+            **base,
+            "deadlock_by": "supervisor",
+            "deadlock_kind": "mechanism",
+        },
     ]
     assert deadlocks_by_detector(rows) == {
         0.0: {"supervisor": 1, "timeout": 0},
@@ -147,13 +165,24 @@ def test_the_tau_table_splits_deadlocks_by_detector(tmp_path: Path) -> None:
     }
     _write(tmp_path / "runs.csv", ["tau", "seed", *ROW_FIELDS], rows)  # every run is done
     args = ["sweep", "tau", str(SMALL), "--taus", "0,0.8", "--runs", "2", "--jobs", "1"]
-    out = CliRunner().invoke(app, [*args, "--out", str(tmp_path)], env={"COLUMNS": "200"})
+    out = CliRunner().invoke(app, [*args, "--out", str(tmp_path)], env={"COLUMNS": "240"})
     assert out.exit_code == 0, out.output
-    assert "by supervisor" in out.stdout and "by timeout" in out.stdout
-    assert "by unknown" not in out.stdout
-    cells = {line.split("│")[1].strip(): line for line in out.stdout.splitlines() if "│" in line}
-    assert [c.strip() for c in cells["0.8"].split("│")[-3:-1]] == ["1", "1"]
-    assert [c.strip() for c in cells["0"].split("│")[-3:-1]] == ["1", "0"]
+    assert "by unknown" not in out.stdout and "unknown" not in out.stdout
+    table = _cells(out.stdout)
+    assert table["0.8"]["by supervisor"] == "1" and table["0.8"]["by timeout"] == "1"
+    assert table["0"]["by supervisor"] == "1" and table["0"]["by timeout"] == "0"
+    assert table["0.8"]["mechanism"] == "1" and table["0.8"]["navigation"] == "1"
+    assert table["0"]["mechanism"] == "1" and table["0"]["navigation"] == "0"
+    assert table["0"]["other"] == table["0.8"]["other"] == "0"
+    assert (tmp_path / "tau_deadlocks.png").stat().st_size > 10_000
+
+
+def _cells(stdout: str) -> dict[str, dict[str, str]]:
+    """A rich table's rows by their first cell, each cell by its column's heading."""
+    head = next(line for line in stdout.splitlines() if "┃" in line and "τ" in line)
+    names = [c.strip() for c in head.split("┃")[1:-1]]
+    rows = [line.split("│")[1:-1] for line in stdout.splitlines() if "│" in line]
+    return {r[0].strip(): dict(zip(names, (c.strip() for c in r), strict=True)) for r in rows}
 
 
 def test_deadlocks_without_a_detector_are_counted_as_unknown() -> None:

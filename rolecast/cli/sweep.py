@@ -22,13 +22,7 @@ from rolecast.cli.common import (
     loss_kinds,
     number,
 )
-from rolecast.experiments.plots import (
-    SERIES_COLORS,
-    interval_plot,
-    mean_ci95,
-    series_plot,
-    wilson95,
-)
+from rolecast.experiments.plots import SERIES_COLORS, interval_plot, mean_ci95, series_plot
 from rolecast.experiments.sweep import (
     DaskExecutor,
     Executor,
@@ -37,11 +31,22 @@ from rolecast.experiments.sweep import (
     parse_range,
     run_sweep,
 )
+from rolecast.experiments.tau_rows import (
+    DETECTORS,
+    UNKNOWN,
+    completion_times,
+    deadlocks_by_detector,
+    deadlocks_by_kind,
+    deadlocks_per_100,
+    kinds_present,
+    runs_per_tau,
+)
+from rolecast.tasks.search_deadlock import KINDS
 from scenarios import ScenarioError, load_scenario
 
+__all__ = ["app", "deadlocks_by_detector", "deadlocks_per_100"]
+
 app = typer.Typer(help="Seeded sweeps over loss rate or τ, with plots.", no_args_is_help=True)
-DETECTORS = ("supervisor", "timeout")  # the run JSON's deadlock_by
-UNKNOWN = "unknown"  # a deadlocked row from a CSV written before it had deadlock_by
 
 
 def _executor(jobs: int, scheduler: str | None) -> Executor:
@@ -191,81 +196,91 @@ def tau(
     ),
     out: Path = typer.Option(Path("out/tau"), help="Output directory."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler address (optional)."),
+    d_refs: list[float] = typer.Option(
+        [],
+        "--d-ref",
+        help="The utility's distance scale d_ref in m (default: the scenario's). "
+        "Repeatable: one curve per value.",
+    ),
 ) -> None:
     """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
     values = _check(scenario, "--taus", taus, 0.0)
+    check_numbers("--d-ref", d_refs, 0.0, above=True)
+    variants = list(dict.fromkeys(f"{d:g}" for d in d_refs)) or [""]
     todo = [
-        Job((("tau", f"{t:g}"), ("seed", str(seed))), str(scenario), seed, tau=t)
+        Job(
+            (*((("d_ref_m", v),) if v else ()), ("tau", f"{t:g}"), ("seed", str(seed))),
+            str(scenario),
+            seed,
+            tau=t,
+            params={"d_ref_m": float(v)} if v else {},
+        )
+        for v in variants
         for t in values
         for seed in range(1, runs + 1)
     ]
     rows = _run(todo, out, _executor(jobs, scheduler))
-    times: dict[float, list[float]] = defaultdict(list)
-    for row in rows:
-        if row.get("completed") == "True":
-            times[float(row["tau"])].append(float(row["sim_time_s"]))
+    mine = {v: [row for row in rows if row.get("d_ref_m", "") == v] for v in variants}
+    named = {v: (f", d_ref = {v} m" if len(variants) > 1 else "") for v in variants}
     fig14 = series_plot(
-        {"completed runs": times},
+        {f"completed runs{named[v]}": completion_times(mine[v]) for v in variants},
         out / "tau_completion.png",
         xlabel="reallocation threshold τ",
         ylabel="completion time [s]",
         title="Completion time vs τ (mean of completed runs, 95% CI)",
     )
-    locks = deadlocks_per_100(rows)
+    locks, styles = _deadlock_series(mine, named)
     fig15 = interval_plot(
-        {"deadlocks": locks},
+        locks,
         out / "tau_deadlocks.png",
         xlabel="reallocation threshold τ",
-        ylabel="deadlocks per 100 runs",
-        title="Deadlocks vs τ (95% Wilson interval)",
+        ylabel="runs per 100",
+        title="Deadlocks vs τ, by kind (95% Wilson interval)",
+        styles=styles,
     )
-    _tau_table(times, locks, rows)
+    for v in variants:
+        _tau_table(mine[v], f" (d_ref = {v} m)" if v else "")
     typer.echo(f"plots: {fig14} {fig15}")
 
 
-def deadlocks_per_100(rows: list[dict[str, str]]) -> dict[float, tuple[float, float, float]]:
-    """τ -> deadlocks per 100 runs with its 95% Wilson interval (low, high)."""
-    counts: dict[float, list[int]] = defaultdict(lambda: [0, 0])
-    for row in rows:
-        tally = counts[float(row["tau"])]
-        tally[0] += row.get("deadlocked") == "True"
-        tally[1] += 1
-    out = {}
-    for x, (k, n) in counts.items():
-        p, low, high = wilson95(k, n)
-        out[x] = (100 * p, 100 * low, 100 * high)
-    return out
+KIND_LABELS = {
+    "mechanism": "deadlocks (mechanism)",
+    "navigation": "navigation failures",
+    "other": "other timeouts",
+    UNKNOWN: "deadlocks (kind unknown)",
+}
+KIND_COLORS = {"mechanism": "#c0392b", "navigation": "#7f8c8d", "other": "#d4ac0d"}
 
 
-def deadlocks_by_detector(rows: list[dict[str, str]]) -> dict[float, dict[str, int]]:
-    """τ -> deadlocked runs by the detector that ended them ("supervisor", "timeout"; UNKNOWN
-    for rows from before the CSV had a deadlock_by column)."""
-    out: dict[float, dict[str, int]] = {}
-    for row in rows:
-        counts = out.setdefault(float(row["tau"]), dict.fromkeys(DETECTORS, 0))
-        if row.get("deadlocked") == "True":
-            by = row.get("deadlock_by") or UNKNOWN
-            counts[by] = counts.get(by, 0) + 1
-    return out
+def _deadlock_series(
+    mine: dict[str, list[dict[str, str]]], named: dict[str, str]
+) -> tuple[dict[str, dict[float, tuple[float, float, float]]], dict[str, dict[str, str]]]:
+    """Fig. 15's series: per d_ref variant, the mechanism's deadlocks and the navigation
+    failures (and other kinds, if any) per 100 runs; the first variant solid, others dashed."""
+    series: dict[str, dict[float, tuple[float, float, float]]] = {}
+    styles: dict[str, dict[str, str]] = {}
+    for i, (v, rows) in enumerate(mine.items()):
+        for kind in kinds_present(rows):
+            name = KIND_LABELS[kind] + named[v]
+            series[name] = deadlocks_per_100(rows, kind)
+            styles[name] = {"linestyle": "-" if i == 0 else "--"}
+            if kind in KIND_COLORS:
+                styles[name]["color"] = KIND_COLORS[kind]
+    return series, styles
 
 
-def _tau_table(
-    times: dict[float, list[float]],
-    locks: dict[float, tuple[float, float, float]],
-    rows: list[dict[str, str]],
-) -> None:
-    table = Table(title="search: completion time and deadlocks by τ")
+def _tau_table(rows: list[dict[str, str]], title: str) -> None:
+    table = Table(title=f"search: completion time and deadlocks by τ{title}")
     for col in ("τ", "runs", "completed", "completion, s (95% CI)", "deadlocks /100 (95% CI)"):
         table.add_column(col)
-    by = deadlocks_by_detector(rows)
-    detectors = [*DETECTORS]
-    if any(UNKNOWN in counts for counts in by.values()):
-        detectors.append(UNKNOWN)
+    by, kinds = deadlocks_by_detector(rows), deadlocks_by_kind(rows)
+    detectors = [*DETECTORS, *([UNKNOWN] if any(UNKNOWN in c for c in by.values()) else [])]
+    names = [*KINDS, *([UNKNOWN] if any(UNKNOWN in c for c in kinds.values()) else [])]
     for name in detectors:
         table.add_column(f"by {name}")
-    runs: dict[float, int] = defaultdict(int)
-    for row in rows:
-        runs[float(row["tau"])] += 1
+    for name in names:
+        table.add_column(name)
+    times, locks, runs = completion_times(rows), deadlocks_per_100(rows), runs_per_tau(rows)
     for x in sorted(locks):
         mean, half = mean_ci95(times.get(x, []))
         p, low, high = locks[x]
@@ -277,5 +292,6 @@ def _tau_table(
             time_cell,
             f"{p:.0f} [{low:.0f}, {high:.0f}]",
             *(str(by.get(x, {}).get(name, 0)) for name in detectors),
+            *(str(kinds.get(x, {}).get(name, 0)) for name in names),
         )
     Console().print(table)

@@ -66,6 +66,7 @@ ROW_FIELDS = (
     "completed",
     "deadlocked",
     "deadlock_by",  # "supervisor" | "timeout" | empty (search runs; empty when not deadlocked)
+    "deadlock_kind",  # "mechanism" | "navigation" | "other" | empty (tasks.search_deadlock)
     "sim_time_s",
     "leader_changes",
     "two_leaders",

@@ -11,7 +11,9 @@ line overriding the scenario's) and acts as the experiment's "loop functions":
   sample that differed; unchanged for ``deadlock_s`` (a task parameter) it ends the run as
   "deadlocked", and the summary says which robot waited on which object. The scenario's
   ``duration_s_max`` is the paper's timeout: a run that reaches it counts as deadlocked too,
-  which is how the paper detects deadlocks;
+  which is how the paper detects deadlocks. Either way the summary's ``deadlock_kind`` says,
+  from the robots' final roles, whether it was the mechanism's deadlock or a team that could
+  not move (`rolecast.tasks.search_deadlock`);
 * *the task trace* (`SearchLog`): every change of a robot's (role, object, leader), every
   change of a leader's books (the robots it counts as committed) and every delivery, with
   sim times. A robot that was not stepped for longer than its lease gives up all it held on
@@ -44,6 +46,7 @@ from agent.tasks.search.flows import (
     make_config,
 )
 from rolecast.tasks.base import Binding, RunOptions
+from rolecast.tasks.search_deadlock import deadlock_kind
 from scenarios.geometry import bounding_radius
 from scenarios.schema import Scenario
 from wire.body import NO_OBJECT, Observation
@@ -177,10 +180,12 @@ class SearchBinding(Binding):
         by = {DEADLOCKED: "supervisor", TIMEOUT: "timeout"}.get(reason or "")
         waiting = run.waiting or (_waits(engines, log.need) if by == "timeout" else {})
         config: SearchConfig = next(iter(engines.values())).params["cfg"]
+        final = {r: e.mode for r, e in sorted(engines.items())}
         return {
             "tau": config.tau,
             "deadlocked": by is not None,
             "deadlock_by": by,
+            "deadlock_kind": deadlock_kind(final) if by is not None else None,
             "waiting": waiting,
             "objects": len(log.need),
             "objects_delivered": len(log.deliveries),
