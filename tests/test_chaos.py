@@ -206,11 +206,17 @@ def test_pause_is_noticed_only_after_the_heartbeat_deadline() -> None:
 def test_runs_without_pause_or_netem_are_unchanged() -> None:
     sc = load_scenario(COMM)
     for loss in (0.0, 0.3):
-        opts = RunOptions(seed=2, loss_p=loss)
-        plain = run(sc, opts).summary["trace_hash"]
-        same = NetemConfig(LinkFaults(loss_p=loss))
-        assert run(sc, opts, netem=same, pause={}).summary["trace_hash"] == plain
-        assert run_file(COMM, opts).summary["trace_hash"] == plain
+        for kinds, same in (
+            (PEER_KINDS, NetemConfig(LinkFaults(loss_p=loss))),
+            (
+                ("event", "ack"),
+                NetemConfig(per_kind={k: LinkFaults(loss_p=loss) for k in ("event", "ack")}),
+            ),
+        ):
+            opts = RunOptions(seed=2, loss_p=loss, loss_kinds=kinds)
+            plain = run(sc, opts).summary["trace_hash"]
+            assert run(sc, opts, netem=same, pause={}).summary["trace_hash"] == plain
+            assert run_file(COMM, opts).summary["trace_hash"] == plain
     import json
 
     pinned = json.loads((ROOT / "tests" / "data" / "trace_hashes.json").read_text())

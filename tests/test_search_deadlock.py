@@ -1,11 +1,17 @@
 """The kind of a search run's deadlock (`rolecast.tasks.search_deadlock`): the mechanism's
-(robots waiting at objects for robots that will not come) or a team that could not move."""
+(robots waiting at objects for robots that will not come) or a team that could not move.
+The classifier from constructed final states, then real runs of the paper's scenario."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from rolecast.sim.world_run import RunOptions, run_file
 from rolecast.tasks.search_deadlock import MECHANISM, NAVIGATION, OTHER, deadlock_kind
+
+PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "search" / "paper.toml"
 
 FINAL_STATES = [
     # the paper's deadlock: leaders and their attached robots wait; the rest explore or claim
@@ -27,3 +33,19 @@ FINAL_STATES = [
 @pytest.mark.parametrize(("modes", "kind"), FINAL_STATES)
 def test_a_final_state_gives_its_kind(modes: dict[int, str], kind: str) -> None:
     assert deadlock_kind(modes) == kind
+
+
+# Seeds of the paper's scenario at τ = 0.2 that reach the 2,400 s timeout with a carrying team
+# boxed in (found by `rolecast sweep tau scenarios/search/paper.toml --taus 0.2 --runs 50`).
+NAVIGATION_SEEDS = (11, 12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", NAVIGATION_SEEDS)
+def test_a_carrying_team_boxed_in_until_the_timeout_is_a_navigation_failure(seed: int) -> None:
+    summary = run_file(PAPER, RunOptions(seed=seed, tau=0.2)).summary
+    assert summary["deadlocked"] and summary["deadlock_by"] == "timeout", summary["end_reason"]
+    assert summary["deadlock_kind"] == NAVIGATION
+    roles = [role for held in summary["waiting"].values() for role in held["robots"].values()]
+    assert "Transport" in roles  # the team that never got its object home
+    assert summary["safety_violations"] == [] and summary["two_leaders"] == 0
