@@ -41,6 +41,7 @@ from agent.automaton.model import View
 from agent.tasks import manipulation
 from agent.tasks.manipulation.automaton import _implicit_take
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
+from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
 from rolecast.sim.world_run import RunOptions, run_file
@@ -52,13 +53,15 @@ RESIGN = (
 
 
 def _run(seed: int, loss: float, comm: str) -> dict[str, Any]:
-    return run_file(RESIGN, RunOptions(seed=seed, loss_p=loss, comm=comm)).summary
+    """A run as these cases were found: every kind of message lost, state broadcasts too."""
+    opts = RunOptions(seed=seed, loss_p=loss, comm=comm, loss_kinds=PEER_KINDS)
+    return run_file(RESIGN, opts).summary
 
 
 def _repro(s: dict[str, Any]) -> str:
     return (
         f"rolecast run {RESIGN.relative_to(RESIGN.parents[2])} --seed {s['seed']} "
-        f"--loss {s['loss']} --comm {s['comm']}"
+        f"--loss {s['loss']} --loss-kinds {s['loss_kinds']} --comm {s['comm']}"
     )
 
 

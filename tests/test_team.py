@@ -25,6 +25,7 @@ import pytest
 import pytest_asyncio
 
 from agent.liveness import heartbeat_deadline_s
+from netem.faults import DEFAULT_LOSS_KINDS, PEER_KINDS
 from rolecast.sim.world_run import RunOptions, run_file
 from rolecast.team.compose import resolved
 from rolecast.team.launcher import Supervisor, Team, TeamOptions, endpoint, run_team
@@ -48,9 +49,16 @@ def quiet(line: str) -> None:
     """Launcher progress is not needed in the tests' output."""
 
 
-def team_run(path: Path, *, seed: int = 1, loss: float = 0.0, rtf: float = RTF) -> dict[str, Any]:
+def team_run(
+    path: Path,
+    *,
+    seed: int = 1,
+    loss: float = 0.0,
+    rtf: float = RTF,
+    kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS,
+) -> dict[str, Any]:
     sc = resolved(path, seed)
-    opts = TeamOptions(path, rtf=rtf, loss=loss, seed=seed, timeout_s=120.0)
+    opts = TeamOptions(path, rtf=rtf, loss=loss, seed=seed, timeout_s=120.0, loss_kinds=kinds)
     return run_team(opts, sorted(r.id for r in sc.robots), sc.duration_s_max, quiet)
 
 
@@ -63,6 +71,7 @@ def repro(summary: dict[str, Any]) -> str:
     team = summary["team"]
     seen = {k: team[k] for k in ("robots_lost", "peer_changes", "commands_late", "lag_max_s")}
     command = f"rolecast team up {COMM} --seed {summary['seed']} --loss {summary['loss']}"
+    command += f" --loss-kinds {summary['loss_kinds']}"
     return f"{seen}; reproduce with: {command} --rtf {RTF}"
 
 
@@ -90,7 +99,11 @@ def test_two_robot_run_completes_with_bench_modes_leader_sequence() -> None:
 
 @pytest.mark.timeout(240)
 def test_loss_sweep_completes_slows_down_and_drops_at_the_configured_rate() -> None:
-    runs = {loss: [team_run(COMM, seed=s, loss=loss) for s in SWEEP_SEEDS] for loss in LOSSES}
+    # Every kind lost, so that the drop rate over all the traffic is the configured one.
+    runs = {
+        loss: [team_run(COMM, seed=s, loss=loss, kinds=PEER_KINDS) for s in SWEEP_SEEDS]
+        for loss in LOSSES
+    }
     for group in runs.values():
         for s in group:
             assert s["completed"], f"{s['end_reason']}; {repro(s)}"
