@@ -3,6 +3,7 @@
 #
 #   docker-compose up --build --abort-on-container-exit --exit-code-from world
 #   SCENARIO=scenarios/manipulation/comm-failure.toml LOSS=0.3 SEED=7 docker-compose up ...
+#   (LOSS_KINDS=events,acks,states loses the state broadcasts too)
 #   docker-compose --profile viewer up viewer     # optional rerun web viewer on :9090
 #
 # Every Zenoh setting can be overridden by a json5 file: mount it and set ZENOH_CONFIG.
@@ -38,6 +39,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   robot1:
     <<: *rolecast
@@ -52,6 +54,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   robot2:
     <<: *rolecast
@@ -66,6 +69,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   viewer:
     build:
