@@ -203,7 +203,11 @@ def tau(
         "Repeatable: one curve per value.",
     ),
 ) -> None:
-    """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
+    """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15).
+
+    The plots and tables hold every run in the directory's CSV of the d_ref values asked for,
+    so sweeps of different τ ranges and run counts into one directory draw one figure.
+    """
     values = _check(scenario, "--taus", taus, 0.0)
     check_numbers("--d-ref", d_refs, 0.0, above=True)
     variants = list(dict.fromkeys(f"{d:g}" for d in d_refs)) or [""]
