@@ -3,6 +3,7 @@
 #
 #   docker-compose up --build --abort-on-container-exit --exit-code-from world
 #   SCENARIO=scenarios/manipulation/comm-failure.toml LOSS=0.3 SEED=7 docker-compose up ...
+#   (LOSS_KINDS=events,acks,states loses the state broadcasts too)
 #   docker-compose --profile viewer up viewer     # optional rerun web viewer on :9090
 #
 # A secured team: make its keys into ./keys (mounted read-only at /keys in every service) and
@@ -50,6 +51,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   robot1:
     <<: *rolecast
@@ -64,6 +66,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   robot2:
     <<: *rolecast
@@ -78,6 +81,7 @@ services:
       - --rtf=${RTF:-1}
       - --seed=${SEED:-1}
       - --loss=${LOSS:-0}
+      - --loss-kinds=${LOSS_KINDS:-events,acks}
 
   viewer:
     build:

@@ -128,4 +128,4 @@ def test_no_edge_enters_an_exclusive_mode_while_a_peer_still_hears_a_robot_it_lo
     e.step(0.2, None, [third(3, 0.2, 0.1)])
     assert e.mode == "Follow"
     out = e.step(0.9, None, [third(9, 0.9, 0.1)])  # robot 3 has not heard robot 2 since 0.1
-    assert 0.9 - 0.1 >= deadline_s and e.mode == "Lead", out.transitions
+    assert deadline_s <= 0.9 - 0.1 and e.mode == "Lead", out.transitions

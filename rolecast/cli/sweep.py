@@ -13,8 +13,16 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from rolecast.cli.common import EXIT_BAD_INPUT, check_numbers, fail, number
-from rolecast.experiments.plots import interval_plot, mean_ci95, series_plot, wilson95
+from netem.faults import loss_kinds_text
+from rolecast.cli.common import (
+    EXIT_BAD_INPUT,
+    LOSS_KINDS_DEFAULT,
+    check_numbers,
+    fail,
+    loss_kinds,
+    number,
+)
+from rolecast.experiments.plots import SERIES_COLORS, interval_plot, mean_ci95, series_plot
 from rolecast.experiments.sweep import (
     DaskExecutor,
     Executor,
@@ -23,11 +31,22 @@ from rolecast.experiments.sweep import (
     parse_range,
     run_sweep,
 )
+from rolecast.experiments.tau_rows import (
+    DETECTORS,
+    UNKNOWN,
+    completion_times,
+    deadlocks_by_detector,
+    deadlocks_by_kind,
+    deadlocks_per_100,
+    kinds_present,
+    runs_per_tau,
+)
+from rolecast.tasks.search_deadlock import KINDS
 from scenarios import ScenarioError, load_scenario
 
+__all__ = ["app", "deadlocks_by_detector", "deadlocks_per_100"]
+
 app = typer.Typer(help="Seeded sweeps over loss rate or τ, with plots.", no_args_is_help=True)
-DETECTORS = ("supervisor", "timeout")  # the run JSON's deadlock_by
-UNKNOWN = "unknown"  # a deadlocked row from a CSV written before it had deadlock_by
 
 
 def _executor(jobs: int, scheduler: str | None) -> Executor:
@@ -90,32 +109,61 @@ def loss(
     scheduler: str | None = typer.Option(
         None, help="Dask scheduler address, e.g. tcp://HOST:8786 (runs on its workers)."
     ),
+    kinds: list[str] = typer.Option(
+        [LOSS_KINDS_DEFAULT],
+        "--loss-kinds",
+        help="Message kinds lost: some of events,acks,states (default: the paper's, "
+        "events,acks). Repeatable: one pair of series per value.",
+    ),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
     values = _check(scenario, "--rates", rates, 0.0, 1.0)
+    variants = list(dict.fromkeys(loss_kinds_text(loss_kinds(text)) for text in kinds))
     todo = [
         Job(
-            (("comm", comm), ("loss", f"{rate:g}"), ("seed", str(seed))),
+            (("comm", comm), ("loss_kinds", lost), ("loss", f"{rate:g}"), ("seed", str(seed))),
             str(scenario),
             seed,
             loss_p=rate,
             comm=comm,
+            loss_kinds=loss_kinds(lost),
         )
+        for lost in variants
         for comm in ("explicit", "implicit")
         for rate in values
         for seed in range(1, runs + 1)
     ]
     rows = _run(todo, out, _executor(jobs, scheduler))
-    series = _by(rows, "comm", "loss", "sim_time_s", only_completed=True)
+    series, styles = _loss_series(rows, variants)
     png = series_plot(
         series,
         out / "completion_vs_loss.png",
         xlabel="message loss rate",
         ylabel="completion time [s]",
         title="Completion time vs loss (mean, 95% CI)",
+        styles=styles,
     )
     _table(series, "loss", rows)
     typer.echo(f"plot: {png}")
+
+
+def _loss_series(
+    rows: list[dict[str, str]], variants: list[str]
+) -> tuple[dict[str, dict[float, list[float]]], dict[str, dict[str, str]]]:
+    """Completion times by comm mode (and lost kinds, if more than one variant), of the
+    variants asked for; a line style per series (the first variant solid, others dashed)."""
+    series: dict[str, dict[float, list[float]]] = {}
+    styles: dict[str, dict[str, str]] = {}
+    for i, lost in enumerate(variants):
+        mine = [row for row in rows if row.get("loss_kinds") == lost]
+        times = _by(mine, "comm", "loss", "sim_time_s", only_completed=True)
+        for comm, by_x in sorted(times.items()):
+            name = comm if len(variants) == 1 else f"{comm} ({lost.replace(',', ', ')} lost)"
+            series[name] = by_x
+            styles[name] = {"linestyle": "-" if i == 0 else "--"}
+            if comm in SERIES_COLORS:
+                styles[name]["color"] = SERIES_COLORS[comm]
+    return series, styles
 
 
 def _by(
@@ -158,81 +206,95 @@ def tau(
     scheduler: str | None = typer.Option(
         None, help="Dask scheduler address, e.g. tcp://HOST:8786 (runs on its workers)."
     ),
+    d_refs: list[float] = typer.Option(
+        [],
+        "--d-ref",
+        help="The utility's distance scale d_ref in m (default: the scenario's). "
+        "Repeatable: one curve per value.",
+    ),
 ) -> None:
-    """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15)."""
+    """Completion time and deadlocks versus the reallocation threshold τ (paper Figs. 14, 15).
+
+    The plots and tables hold every run in the directory's CSV of the d_ref values asked for,
+    so sweeps of different τ ranges and run counts into one directory draw one figure.
+    """
     values = _check(scenario, "--taus", taus, 0.0)
+    check_numbers("--d-ref", d_refs, 0.0, above=True)
+    variants = list(dict.fromkeys(f"{d:g}" for d in d_refs)) or [""]
     todo = [
-        Job((("tau", f"{t:g}"), ("seed", str(seed))), str(scenario), seed, tau=t)
+        Job(
+            (*((("d_ref_m", v),) if v else ()), ("tau", f"{t:g}"), ("seed", str(seed))),
+            str(scenario),
+            seed,
+            tau=t,
+            params={"d_ref_m": float(v)} if v else {},
+        )
+        for v in variants
         for t in values
         for seed in range(1, runs + 1)
     ]
     rows = _run(todo, out, _executor(jobs, scheduler))
-    times: dict[float, list[float]] = defaultdict(list)
-    for row in rows:
-        if row.get("completed") == "True":
-            times[float(row["tau"])].append(float(row["sim_time_s"]))
+    mine = {v: [row for row in rows if row.get("d_ref_m", "") == v] for v in variants}
+    named = {v: (f", d_ref = {v} m" if len(variants) > 1 else "") for v in variants}
     fig14 = series_plot(
-        {"completed runs": times},
+        {f"completed runs{named[v]}": completion_times(mine[v]) for v in variants},
         out / "tau_completion.png",
         xlabel="reallocation threshold τ",
         ylabel="completion time [s]",
         title="Completion time vs τ (mean of completed runs, 95% CI)",
     )
-    locks = deadlocks_per_100(rows)
+    locks, styles = _deadlock_series(mine, named)
     fig15 = interval_plot(
-        {"deadlocks": locks},
+        locks,
         out / "tau_deadlocks.png",
         xlabel="reallocation threshold τ",
-        ylabel="deadlocks per 100 runs",
-        title="Deadlocks vs τ (95% Wilson interval)",
+        ylabel="runs per 100",
+        title="Deadlocks vs τ, by kind (95% Wilson interval)",
+        styles=styles,
     )
-    _tau_table(times, locks, rows)
+    for v in variants:
+        _tau_table(mine[v], f" (d_ref = {v} m)" if v else "")
     typer.echo(f"plots: {fig14} {fig15}")
 
 
-def deadlocks_per_100(rows: list[dict[str, str]]) -> dict[float, tuple[float, float, float]]:
-    """τ -> deadlocks per 100 runs with its 95% Wilson interval (low, high)."""
-    counts: dict[float, list[int]] = defaultdict(lambda: [0, 0])
-    for row in rows:
-        tally = counts[float(row["tau"])]
-        tally[0] += row.get("deadlocked") == "True"
-        tally[1] += 1
-    out = {}
-    for x, (k, n) in counts.items():
-        p, low, high = wilson95(k, n)
-        out[x] = (100 * p, 100 * low, 100 * high)
-    return out
+KIND_LABELS = {
+    "mechanism": "deadlocks (mechanism)",
+    "navigation": "navigation failures",
+    "other": "other timeouts",
+    UNKNOWN: "deadlocks (kind unknown)",
+}
+KIND_COLORS = {"mechanism": "#c0392b", "navigation": "#7f8c8d", "other": "#d4ac0d"}
 
 
-def deadlocks_by_detector(rows: list[dict[str, str]]) -> dict[float, dict[str, int]]:
-    """τ -> deadlocked runs by the detector that ended them ("supervisor", "timeout"; UNKNOWN
-    for rows from before the CSV had a deadlock_by column)."""
-    out: dict[float, dict[str, int]] = {}
-    for row in rows:
-        counts = out.setdefault(float(row["tau"]), dict.fromkeys(DETECTORS, 0))
-        if row.get("deadlocked") == "True":
-            by = row.get("deadlock_by") or UNKNOWN
-            counts[by] = counts.get(by, 0) + 1
-    return out
+def _deadlock_series(
+    mine: dict[str, list[dict[str, str]]], named: dict[str, str]
+) -> tuple[dict[str, dict[float, tuple[float, float, float]]], dict[str, dict[str, str]]]:
+    """Fig. 15's series: per d_ref variant, the mechanism's deadlocks and the navigation
+    failures (and other kinds, if any) per 100 runs; the first variant solid, others dashed."""
+    series: dict[str, dict[float, tuple[float, float, float]]] = {}
+    styles: dict[str, dict[str, str]] = {}
+    for i, (v, rows) in enumerate(mine.items()):
+        for kind in kinds_present(rows):
+            name = KIND_LABELS[kind] + named[v]
+            series[name] = deadlocks_per_100(rows, kind)
+            styles[name] = {"linestyle": "-" if i == 0 else "--"}
+            if kind in KIND_COLORS:
+                styles[name]["color"] = KIND_COLORS[kind]
+    return series, styles
 
 
-def _tau_table(
-    times: dict[float, list[float]],
-    locks: dict[float, tuple[float, float, float]],
-    rows: list[dict[str, str]],
-) -> None:
-    table = Table(title="search: completion time and deadlocks by τ")
+def _tau_table(rows: list[dict[str, str]], title: str) -> None:
+    table = Table(title=f"search: completion time and deadlocks by τ{title}")
     for col in ("τ", "runs", "completed", "completion, s (95% CI)", "deadlocks /100 (95% CI)"):
         table.add_column(col)
-    by = deadlocks_by_detector(rows)
-    detectors = [*DETECTORS]
-    if any(UNKNOWN in counts for counts in by.values()):
-        detectors.append(UNKNOWN)
+    by, kinds = deadlocks_by_detector(rows), deadlocks_by_kind(rows)
+    detectors = [*DETECTORS, *([UNKNOWN] if any(UNKNOWN in c for c in by.values()) else [])]
+    names = [*KINDS, *([UNKNOWN] if any(UNKNOWN in c for c in kinds.values()) else [])]
     for name in detectors:
         table.add_column(f"by {name}")
-    runs: dict[float, int] = defaultdict(int)
-    for row in rows:
-        runs[float(row["tau"])] += 1
+    for name in names:
+        table.add_column(name)
+    times, locks, runs = completion_times(rows), deadlocks_per_100(rows), runs_per_tau(rows)
     for x in sorted(locks):
         mean, half = mean_ci95(times.get(x, []))
         p, low, high = locks[x]
@@ -244,5 +306,6 @@ def _tau_table(
             time_cell,
             f"{p:.0f} [{low:.0f}, {high:.0f}]",
             *(str(by.get(x, {}).get(name, 0)) for name in detectors),
+            *(str(kinds.get(x, {}).get(name, 0)) for name in names),
         )
     Console().print(table)

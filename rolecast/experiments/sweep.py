@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
+from netem.faults import DEFAULT_LOSS_KINDS
+
 J = TypeVar("J")  # a job: any picklable item a worker can run
 
 
@@ -54,6 +56,7 @@ class Job:
     comm: str | None = None
     tau: float | None = None
     params: dict[str, Any] = field(default_factory=dict)
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS  # the message kinds loss_p applies to
 
     def key_str(self) -> tuple[str, ...]:
         """The key as strings, as it reads back from the CSV."""
@@ -64,6 +67,7 @@ ROW_FIELDS = (
     "completed",
     "deadlocked",
     "deadlock_by",  # "supervisor" | "timeout" | empty (search runs; empty when not deadlocked)
+    "deadlock_kind",  # "mechanism" | "navigation" | "other" | empty (tasks.search_deadlock)
     "sim_time_s",
     "leader_changes",
     "two_leaders",
@@ -83,7 +87,12 @@ def run_job(job: Job) -> dict[str, Any]:
     from rolecast.sim.world_run import RunOptions, run_file
 
     opts = RunOptions(
-        seed=job.seed, loss_p=job.loss_p, comm=job.comm, tau=job.tau, params=dict(job.params)
+        seed=job.seed,
+        loss_p=job.loss_p,
+        loss_kinds=job.loss_kinds,
+        comm=job.comm,
+        tau=job.tau,
+        params=dict(job.params),
     )
     summary = run_file(Path(job.scenario), opts).summary
     row: dict[str, Any] = dict(job.key)

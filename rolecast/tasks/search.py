@@ -11,7 +11,9 @@ line overriding the scenario's) and acts as the experiment's "loop functions":
   sample that differed; unchanged for ``deadlock_s`` (a task parameter) it ends the run as
   "deadlocked", and the summary says which robot waited on which object. The scenario's
   ``duration_s_max`` is the paper's timeout: a run that reaches it counts as deadlocked too,
-  which is how the paper detects deadlocks;
+  which is how the paper detects deadlocks. Either way the summary's ``deadlock_kind`` says,
+  from the robots' final roles, whether it was the mechanism's deadlock or a team that could
+  not move (`rolecast.tasks.search_deadlock`);
 * *the task trace* (`SearchLog`): every change of a robot's (role, object, leader), every
   change of a leader's books (the robots it counts as committed) and every delivery, with
   sim times. A robot that was not stepped for longer than its lease gives up all it held on
@@ -44,6 +46,7 @@ from agent.tasks.search.flows import (
     make_config,
 )
 from rolecast.tasks.base import Binding, RunOptions
+from rolecast.tasks.search_deadlock import deadlock_kind
 from scenarios.geometry import bounding_radius
 from scenarios.schema import Scenario
 from wire.body import NO_OBJECT, Observation
@@ -117,7 +120,7 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
         "robot_radius_m": rtype.diameter_m / 2,
         "reach_m": sc.arm_of(robot).rest_length_m,
         "sensing_m": rtype.sensing_radius_m,
-        "lease_s": _lease_s(opts.loss_p),
+        "lease_s": _lease_s(opts.state_loss_p),
     }
     config = make_config({"v_max": max([o.v for o in sc.objects], default=1.0), **given, **facts})
     return {"cfg": config, "deadlock_s": deadlock_s}
@@ -125,7 +128,7 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
 
 def _lease_s(loss_p: float) -> float:
     """The lease on a robot's claims (`agent.tasks.search.lease`) for the heartbeat deadline
-    team mode's failure detector (and bench runs with pauses) use at this loss rate."""
+    team mode's failure detector (and bench runs with pauses) use at the heartbeats' loss rate."""
     return lease_s(heartbeat_deadline_s(HEARTBEAT_PERIOD_S, loss_p), HEARTBEAT_PERIOD_S)
 
 
@@ -177,10 +180,12 @@ class SearchBinding(Binding):
         by = {DEADLOCKED: "supervisor", TIMEOUT: "timeout"}.get(reason or "")
         waiting = run.waiting or (_waits(engines, log.need) if by == "timeout" else {})
         config: SearchConfig = next(iter(engines.values())).params["cfg"]
+        final = {r: e.mode for r, e in sorted(engines.items())}
         return {
             "tau": config.tau,
             "deadlocked": by is not None,
             "deadlock_by": by,
+            "deadlock_kind": deadlock_kind(final) if by is not None else None,
             "waiting": waiting,
             "objects": len(log.need),
             "objects_delivered": len(log.deliveries),

@@ -57,6 +57,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
+from netem.faults import DEFAULT_LOSS_KINDS, loss_kinds_text
 from wire.zenoh_bus import free_port
 
 if TYPE_CHECKING:
@@ -234,6 +235,7 @@ class TeamOptions:
     secure: bool = False  # mTLS and access control (keys made for the run unless `keys`)
     keys: Path | None = None  # a keys directory (rolecast team keys); implies secure
     auth: str = "tls"  # or "password" (Zenoh's user and password; needs the router)
+    loss_kinds: tuple[str, ...] = DEFAULT_LOSS_KINDS  # the message kinds `loss` applies to
 
 
 def rolecast_argv(*args: str) -> list[str]:
@@ -279,6 +281,7 @@ class Team:
         """Start the router (if asked), the world and the robots."""
         o = self.opts
         common = ["--seed", str(o.seed), "--loss", str(o.loss)]
+        common += ["--loss-kinds", loss_kinds_text(o.loss_kinds)]
         common += ["--comm", o.comm] if o.comm else []
         if o.secure or o.keys is not None:
             self.keys = o.keys or self._make_keys()
