@@ -14,7 +14,9 @@ each copy is delayed by ``delay_s + U[0, jitter_s]`` plus ``reorder_delay_s`` wi
 ``reorder_p``. From ``faults_until_s`` on, the link is perfect.
 
 Every message consumes exactly ``DRAWS_PER_MESSAGE`` numbers from the link's generator,
-whatever happens to it. So message *i*'s fate depends only on the seed, *i* and the faults,
+whatever happens to it. A *perfect* link (no faults at all: ``LinkFaults()``) draws nothing and
+makes no generator, since no draw could change a message's fate there: the fast path that keeps
+a large fault-free team cheap. So message *i*'s fate depends only on the seed, *i* and the faults,
 and two runs that differ in one fault rate (say loss_p 0.1 vs 0.2) see the same jitter and
 duplication for the same messages: common random numbers, which make sweeps less noisy.
 
@@ -31,6 +33,7 @@ from typing import NamedTuple
 from netem.faults import LinkFaults
 
 DRAWS_PER_MESSAGE = 8
+PERFECT = LinkFaults()
 
 
 @dataclass
@@ -74,10 +77,16 @@ class Link:
         self.faults_until_s = faults_until_s
         self.counters = LinkCounters()
         self.bad = False  # Gilbert–Elliott state; every chain starts good
-        self._rng = Random(seed)
+        self.perfect = faults == PERFECT
+        self._seed = seed
+        self._rng: Random | None = None  # made on the first draw: a perfect link never draws
 
     def receive(self, now_s: float) -> list[float]:
         """Sim times at which copies of a message arriving at now_s are delivered."""
+        if self.perfect:
+            self.counters.sent += 1
+            self.counters.delivered += 1
+            return [now_s]
         draws = self._draw()
         self.counters.sent += 1
         if self.faults_until_s is not None and now_s >= self.faults_until_s:
@@ -90,8 +99,10 @@ class Link:
         return self._deliver(sorted(now_s + self._delay_s(draws, i) for i in range(copies)))
 
     def _draw(self) -> _Draws:
-        u = [self._rng.random() for _ in range(DRAWS_PER_MESSAGE)]
-        return _Draws(u[0], u[1], u[2], u[3], (u[4], u[5]), (u[6], u[7]))
+        if self._rng is None:
+            self._rng = Random(self._seed)
+        r = self._rng.random  # DRAWS_PER_MESSAGE calls, in the order of the fields
+        return _Draws(r(), r(), r(), r(), (r(), r()), (r(), r()))
 
     def _burst_lost(self, draws: _Draws) -> bool:
         burst = self.faults.burst

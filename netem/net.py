@@ -5,12 +5,17 @@ independently at each receiver, as on a radio channel. Each link's generator is 
 ``(seed, src, dst, kind)`` through blake2b rather than ``hash()``, which Python salts per
 process: the same seed gives the same decisions in every process and on every host, and adding
 a robot does not change the streams of the links that already existed.
+
+``receive_many`` takes one message to many receivers (a broadcast, in bench mode) in one call:
+the same links, draws and counters as ``receive`` once per receiver, without its per-call
+overhead, and with nothing drawn on perfect links.
 """
 
 from __future__ import annotations
 
 import hashlib
 from dataclasses import replace
+from collections.abc import Iterable
 from typing import ClassVar, Protocol, TypeVar
 
 from netem.faults import NetemConfig
@@ -65,6 +70,29 @@ class Netem:
             return [(now_s, msg)]
         times_s = self.link(msg.sender, dst, msg.TYPE).receive(now_s)
         return [(t_s, msg) for t_s in times_s]
+
+    def receive_many(
+        self, now_s: float, msg: PeerMessage, receivers: Iterable[int]
+    ) -> list[tuple[int, float]]:
+        """(dst, deliver_at_s) for each copy of msg that reaches each of `receivers`, in their
+        order; as ``receive`` for each in turn (loopback passes as is)."""
+        src, kind, links = msg.sender, msg.TYPE, self._links
+        out: list[tuple[int, float]] = []
+        for dst in receivers:
+            if dst == src:
+                out.append((dst, now_s))
+                continue
+            link = links.get((src, dst, kind))
+            if link is None:
+                link = self.link(src, dst, kind)
+            if link.perfect:
+                counters = link.counters
+                counters.sent += 1
+                counters.delivered += 1
+                out.append((dst, now_s))
+            else:
+                out.extend((dst, t_s) for t_s in link.receive(now_s))
+        return out
 
     def counters(self) -> dict[LinkKey, LinkCounters]:
         """A snapshot of every link's counters, in the order the links were first used."""

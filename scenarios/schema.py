@@ -82,7 +82,11 @@ class OdometryNoise(Model):
 
 
 class RobotType(Model):
-    """A kind of robot: body, drive, limits, senses and arm."""
+    """A kind of robot: body, drive, limits, senses, radio and arm.
+
+    `comm_range_m` is the radio's range: a message from a robot of this type reaches only the
+    robots within it (unset: unlimited, the paper's case).
+    """
 
     drive: Drive
     diameter_m: PosFloat = 0.30
@@ -94,6 +98,7 @@ class RobotType(Model):
     alpha_radps2_max: PosFloat = 6.0
     turn_radius_m_min: NonNegFloat = 0.0
     sensing_radius_m: PosFloat = 2.0
+    comm_range_m: PosFloat | None = None
     odometry_noise: OdometryNoise = OdometryNoise()
     arm: Arm = Arm()
 

@@ -117,6 +117,7 @@ class WorldSim:
         self._odometry = _odometry(types, seed)
         self._snapshots = SnapshotBuilder(sc, self._physics)
         self._reset_state(len(self.robot_ids))
+        self._sensed_xy = np.array([r.pose[:2] for r in sc.robots], dtype=float).reshape(-1, 2)
 
     def _reset_state(self, n: int) -> None:
         self._target: list[SetPoint] = [STOP] * n
@@ -270,6 +271,7 @@ class WorldSim:
         n = len(self.robot_ids)
         state = self._state()
         xy, obj_xy = state[:n, :2], state[n:, :2]
+        self._sensed_xy = xy
         true_poses = state[:n, :3].tolist()
         reported = self._odometry.reported(state[:n, :3])
         arms, grasping, events = self._body_lists(n)
@@ -295,6 +297,10 @@ class WorldSim:
             for obs in result.values():
                 obs.__post_init__()
         return result
+
+    def robot_xy(self) -> np.ndarray:
+        """The robots' true positions (rows in the order of robot_ids) at the latest sensing."""
+        return self._sensed_xy
 
     def _body_lists(self, n: int) -> tuple[list[ArmTuple], list[int], list[tuple[str, ...]]]:
         """Arm states, grasped objects and pending events per robot (events are consumed)."""

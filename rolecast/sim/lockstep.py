@@ -3,22 +3,28 @@
 Each tick: every robot's lossy receiver releases what is due, then every engine steps on the
 same sim time, then every outbox is published. A message sent at tick k therefore arrives at
 tick k+1 at the earliest, whatever the order of the robots, so a run depends only on its seed.
-Robot-to-robot traffic crosses an in-memory bus through the lossy-link layer, exactly the
-layer that team mode puts in front of Zenoh.
+Robot-to-robot traffic crosses the lossy-link layer, the same links that team mode puts in
+front of Zenoh, taken a broadcast at a time (``Netem.receive_many``) rather than a receiver at a
+time: a message goes to the robots in its sender's communication range (``netem.reach``, fed
+with the robots' positions each tick; the whole team by default), each copy queued for its
+receiver as a ``netem.bus.LossyBus`` would queue it. A copy due at the time it was sent (no
+delay) goes straight to its receiver's inbox for the next tick; a delayed copy waits in one heap
+ordered by (deliver_at_s, arrival number), which gives every receiver the order its own
+``LossyBus`` would.
 """
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from agent.engine import RoleEngine, StepResult
-from netem.bus import LossyBus
 from netem.net import Netem
+from netem.reach import UNLIMITED, Reach
 from rolecast.sim.trace import Trace
 from wire.body import Observation
-from wire.bus import MemoryBus, event_key, state_key
-from wire.messages import PeerMessage, State
+from wire.messages import PeerMessage
 
 
 @dataclass
@@ -36,35 +42,33 @@ class Bench:
     """Steps a team of engines in lockstep over the in-memory bus and the lossy links."""
 
     def __init__(
-        self, team: str, engines: Mapping[int, RoleEngine], netem: Netem, dt_s: float
+        self,
+        team: str,
+        engines: Mapping[int, RoleEngine],
+        netem: Netem,
+        dt_s: float,
+        reach: Reach | None = None,
     ) -> None:
         self.team = team
         self.engines = dict(sorted(engines.items()))
         self.netem = netem
         self.dt_s = dt_s
-        self.bus = MemoryBus()
+        self.reach = reach if reach is not None else Reach(dict.fromkeys(self.engines, UNLIMITED))
         self.tick = 0
         self.now_s = 0.0
         self.last_s = 0.0
         self.trace = Trace(initial={r: e.mode for r, e in self.engines.items()})
         self._inbox: dict[int, list[PeerMessage]] = {r: [] for r in self.engines}
-        self._keys: dict[tuple[int, int], str] = {}  # (sender, 0 state | 1 event) -> key
-        self._receivers = {r: self._receiver(r) for r in self.engines}
-
-    def _receiver(self, robot: int) -> LossyBus:
-        lossy = LossyBus(self.bus, self.netem, robot)
-        inbox = self._inbox[robot]
-        lossy.subscribe(state_key(self.team, "*"), lambda _k, m: inbox.append(m))
-        lossy.subscribe(event_key(self.team, "*"), lambda _k, m: inbox.append(m))
-        return lossy
+        self._delayed: list[tuple[float, int, int, PeerMessage]] = []
+        self._arrivals = 0
+        self.deliveries = 0  # copies put in an inbox so far
 
     def step(
         self, observations: Mapping[int, Observation] | None = None, now_s: float | None = None
     ) -> list[StepResult]:
         """One lockstep tick (at now_s, else tick x dt_s); each robot's result in id order."""
         now_s = self.now_s if now_s is None else now_s
-        for lossy in self._receivers.values():
-            lossy.advance(now_s)
+        self._release(now_s)
         results = []
         transitions, events = self.trace.transitions, self.trace.events
         for robot, engine in self.engines.items():
@@ -82,23 +86,31 @@ class Bench:
             results.append(result)
         for result in results:
             if result.outbox:
-                self._publish(result)
+                self._publish(result, now_s)
         self.tick += 1
         self.now_s = self.tick * self.dt_s
         self.last_s = now_s
         return results
 
-    def _publish(self, result: StepResult) -> None:
-        keys = self._keys
+    def _release(self, now_s: float) -> None:
+        """Move the delayed copies due by now_s into their receivers' inboxes, in time order."""
+        delayed, inbox = self._delayed, self._inbox
+        while delayed and delayed[0][0] <= now_s:
+            _, _, dst, msg = heapq.heappop(delayed)
+            inbox[dst].append(msg)
+            self.deliveries += 1
+
+    def _publish(self, result: StepResult, now_s: float) -> None:
+        inbox, receive_many, receivers = self._inbox, self.netem.receive_many, self.reach.receivers
         for msg in result.outbox:
-            kind = 0 if type(msg) is State else 1
-            key = keys.get((msg.sender, kind))
-            if key is None:
-                team = self.team
-                key = keys[msg.sender, kind] = (state_key if kind == 0 else event_key)(
-                    team, msg.sender
-                )
-            self.bus.publish(key, msg)
+            copies = receive_many(now_s, msg, receivers(msg.sender))
+            for dst, t_s in copies:
+                if t_s == now_s:  # due at once: before any delayed copy still queued
+                    inbox[dst].append(msg)
+                    self.deliveries += 1
+                else:
+                    self._arrivals += 1
+                    heapq.heappush(self._delayed, (t_s, self._arrivals, dst, msg))
 
     def run(self, until: Callable[[Bench], bool], duration_s_max: float) -> BenchResult:
         """Tick until `until(self)` holds or duration_s_max of sim time has passed."""

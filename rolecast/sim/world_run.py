@@ -50,6 +50,7 @@ from agent.engine import RoleEngine, StepResult, Transition
 from agent.liveness import heartbeat_deadline_s, lease_s
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
+from netem.reach import UNLIMITED, Reach
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
 from rolecast.sim.trace import Overlap, exclusive_overlaps
@@ -120,9 +121,11 @@ def run(
         engines,
         Netem(config, child_seed(opts.seed, "net")),
         sc.dt_s * sc.sense_every_steps,
+        reach_of(sc),
     )
     limit_s = opts.duration_s_max or sc.duration_s_max
     obs = world.observe()
+    bench.reach.place(world.robot_ids, world.robot_xy())
     drops = 0
     velocities: Velocities = {r: [] for r in engines}
     kills = _Kills(kill, binding.engines(sc, opts), engines) if kill else None
@@ -148,6 +151,7 @@ def run(
         if pauses is not None:
             pauses.commanded(commands)
         obs = world.step_to_sense({**commands, **last} if last else commands)
+        bench.reach.place(world.robot_ids, world.robot_xy())
     drops += _drops(obs)
     if pauses is not None:
         pauses.resume_all(bench)
@@ -155,6 +159,12 @@ def run(
     if pauses is not None:
         summary["paused"] = pauses.report()
     return WorldRun(bench, world, summary, velocities)
+
+
+def reach_of(sc: Scenario) -> Reach:
+    """Each robot's radio range, from its type (``comm_range_m``; unset: unlimited)."""
+    ranges = {r.id: sc.robot_type(r).comm_range_m for r in sc.robots}
+    return Reach({r: UNLIMITED if v is None else v for r, v in ranges.items()})
 
 
 def _summary(
