@@ -14,8 +14,8 @@ overhead, and with nothing drawn on perfect links.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import replace
 from collections.abc import Iterable
+from dataclasses import replace
 from typing import ClassVar, Protocol, TypeVar
 
 from netem.faults import NetemConfig

@@ -19,6 +19,7 @@ Sans-IO and deterministic: no clock, no randomness, no iteration over sets.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 
@@ -63,7 +64,7 @@ class Reach:
         bounds = [0, *starts.tolist(), len(order)]
         self._cells = {
             (int(keys[a, 0]), int(keys[a, 1])): order[a:b]
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+            for a, b in itertools.pairwise(bounds)
             if b > a
         }
         self._cell_of = [(int(cx), int(cy)) for cx, cy in cells.tolist()]

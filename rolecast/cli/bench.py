@@ -68,6 +68,38 @@ def search(
     typer.echo(json.dumps(result) if as_json else perf.report(result))
 
 
+@app.command("scale")
+def scale(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    robots: str = typer.Option("20,100,1000", help="Team sizes, comma-separated."),
+    range_m: float = typer.Option(
+        0.0, "--range-m", callback=number("--range-m", 0), help="Radio range (0: unlimited)."
+    ),
+    seconds: float = typer.Option(
+        30.0, "--seconds", callback=number("--seconds", 1), help="Sim seconds per size."
+    ),
+    seed: int = typer.Option(1, help="Seed of every run."),
+) -> None:
+    """The search task at the paper's density for each team size: sim seconds per wall second
+    (rtf), µs per robot per tick, deliveries per tick, peak RSS; and beside them pymunk alone
+    on the same space (the physics floor). Each size runs in its own process."""
+    from rolecast.perf import scale as perf
+
+    sizes = guard(lambda: _sizes(robots))
+    result = perf.measure(sizes, range_m or None, seconds, seed)
+    typer.echo(json.dumps(result) if as_json else perf.report(result))
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--robots: need comma-separated team sizes, got {text!r}") from None
+    if not sizes or min(sizes) < 2 or max(sizes) > 10_000:
+        raise ValueError(f"--robots: team sizes must be 2..10000, got {text!r}")
+    return sizes
+
+
 @app.command("team")
 def team(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),

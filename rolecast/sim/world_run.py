@@ -63,7 +63,7 @@ from wire.messages import Event, Scalar
 from world.sim import WorldSim
 from world.snapshot import Snapshot
 
-__all__ = ["RunOptions", "TickRecorder", "WorldRun", "run", "run_file"]
+__all__ = ["RunOptions", "TickRecorder", "WorldRun", "run", "run_file", "setup"]
 
 Velocities = dict[int, list[tuple[float, float, str]]]
 PEER_LOST = "peer_lost"  # the event team mode's failure detector injects (agent.process)
@@ -110,22 +110,10 @@ def run(
     """Run a scenario in bench mode until its task ends or time runs out (recorder: per tick;
     kill: robot -> sim time at which it dies; pause: robot -> (start_s, end_s) it is stopped
     for; netem: the network's faults instead of opts.loss_p's; see the module docstring)."""
-    world = WorldSim(scenario, child_seed(opts.seed, "world"))
+    world, binding, engines, bench = setup(scenario, opts, netem)
     sc = world.scenario
-    binding = binding_for(sc)
-    engines = binding.engines(sc, opts)
-    binding.attach(world, engines)
-    config = netem if netem is not None else NetemConfig(LinkFaults(loss_p=opts.loss_p))
-    bench = Bench(
-        sc.team,
-        engines,
-        Netem(config, child_seed(opts.seed, "net")),
-        sc.dt_s * sc.sense_every_steps,
-        reach_of(sc),
-    )
     limit_s = opts.duration_s_max or sc.duration_s_max
     obs = world.observe()
-    bench.reach.place(world.robot_ids, world.robot_xy())
     drops = 0
     velocities: Velocities = {r: [] for r in engines}
     kills = _Kills(kill, binding.engines(sc, opts), engines) if kill else None
@@ -159,6 +147,28 @@ def run(
     if pauses is not None:
         summary["paused"] = pauses.report()
     return WorldRun(bench, world, summary, velocities)
+
+
+def setup(
+    scenario: Scenario, opts: RunOptions, netem: NetemConfig | None = None
+) -> tuple[WorldSim, Binding, dict[int, RoleEngine], Bench]:
+    """The world, the task's binding, the engines and the bench of a run, before its first
+    tick (the robots' positions placed on the bench's radio reach)."""
+    world = WorldSim(scenario, child_seed(opts.seed, "world"))
+    sc = world.scenario
+    binding = binding_for(sc)
+    engines = binding.engines(sc, opts)
+    binding.attach(world, engines)
+    config = netem if netem is not None else NetemConfig(LinkFaults(loss_p=opts.loss_p))
+    bench = Bench(
+        sc.team,
+        engines,
+        Netem(config, child_seed(opts.seed, "net")),
+        sc.dt_s * sc.sense_every_steps,
+        reach_of(sc),
+    )
+    bench.reach.place(world.robot_ids, world.robot_xy())
+    return world, binding, engines, bench
 
 
 def reach_of(sc: Scenario) -> Reach:
