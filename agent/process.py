@@ -77,6 +77,7 @@ from agent.inbound import PEER_LOST, RobotInbound
 from agent.latency import Histogram
 from agent.liveness import Change, Liveness, lease_s
 from netem.bus import LossyBus
+from netem.heard import HeardReach
 from netem.link import LinkCounters
 from netem.net import Netem
 from wire.body import Observation
@@ -147,6 +148,7 @@ class RobotConfig:
     probe: bool = False  # stamp States with the wall clock and histogram peers' latencies
     mirror: tuple[str, ...] = ()  # engine variables to report (with the mode) when they change
     rtf: float | None = None  # the world's real-time factor, if known: bounds frames' sim times
+    comm_range_m: tuple[tuple[int, float], ...] = ()  # (robot, radio range) of limited radios
 
 
 class Reporter:
@@ -269,6 +271,7 @@ class RobotProcess:
         self.inbound = RobotInbound(cfg.robot, engine.peers, cfg.rtf)
         inner = _ProbedBus(bus, self.latency, wall_clock) if cfg.probe else bus
         self.lossy = LossyBus(_Admitted(inner, self._admit), netem, cfg.robot)
+        self.reach = HeardReach(cfg.robot, dict(cfg.comm_range_m))
         self.liveness = Liveness(engine.peers, cfg.deadline_s)
         if engine.lease_s is None:
             period_s = engine.state_period_s or cfg.heartbeat_period_s
@@ -406,7 +409,12 @@ class RobotProcess:
 
     def _admit(self, key: str, msg: Any) -> bool:
         # Our own messages pass, as in bench mode, where the lossy layer sees them too.
-        return self._own(key, msg) or self.inbound.origin(key, msg)
+        if self._own(key, msg):
+            return True
+        if not self.inbound.origin(key, msg):
+            return False
+        pose = msg.pose if type(msg) is State else None
+        return self.reach.admits(msg.sender, pose)
 
     def _on_peer(self, key: str, msg: Any) -> None:
         if self._own(key, msg):
@@ -460,6 +468,7 @@ class RobotProcess:
 
     def _step_engine(self, obs: Observation) -> StepResult:
         now_s = self._stepped_t_s = obs.t_s
+        self.reach.moved((obs.pose[0], obs.pose[1]))
         self.lossy.advance(now_s)
         inbox, self._inbox = _due(self._inbox, now_s)
         for msg in inbox:
@@ -625,6 +634,7 @@ class RobotProcess:
             "step_ms_mean": round(self.step_s_total * 1e3 / max(1, self.counters["steps"]), 3),
             "mode": engine.mode,
             **self.inbound.counters(),
+            **({"out_of_range": self.reach.dropped} if self.cfg.comm_range_m else {}),
             "decode_errors": _decode_errors(self.bus),
             "n_reports": self.reporter.sent + 1,  # this final report included
         }

@@ -184,6 +184,7 @@ def robot(
         probe=probe,
         mirror=binding.mirrored,  # what the world's replica of this engine must see
         rtf=rtf,
+        comm_range_m=comm_ranges(sc),
     )
     net = robot_netem(opts.loss_p, cuts)
     launch = RobotLaunch(cfg, settings, spec, net, child_seed(opts.seed, "net"), log_level())
@@ -257,3 +258,9 @@ def write_summary(summary: dict[str, Any], path: Path) -> None:
 def log_level() -> int:
     """The level the root logger runs at (what the command line set)."""
     return logging.getLogger().getEffectiveLevel()
+
+
+def comm_ranges(sc: Scenario) -> tuple[tuple[int, float], ...]:
+    """(robot, radio range) of every robot whose type's radio is limited (``comm_range_m``)."""
+    ranges = ((r.id, sc.robot_type(r).comm_range_m) for r in sc.robots)
+    return tuple((r, v) for r, v in ranges if v is not None)

@@ -1,0 +1,135 @@
+"""Communication range and large teams in bench mode, on real physics.
+
+A message reaches the robots within its sender's ``comm_range_m`` (``netem.reach``); team mode
+applies the same rule on receive (``netem.heard``). The search scenarios here are those of
+``rolecast bench scale`` (the paper's density, made on the fly).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pytest
+
+from agent.engine import StepResult
+from agent.tasks.search.flows import LEAD, TRANSPORT
+from netem.heard import HeardReach
+from netem.reach import UNLIMITED, Reach
+from rolecast.perf.scale import scenario
+from rolecast.sim.lockstep import Bench
+from rolecast.sim.world_run import RunOptions, run
+from rolecast.tasks.registry import TASKS
+from rolecast.tasks.search import check_safety
+from wire.body import Observation
+from world.snapshot import Snapshot
+
+RANGE_M = 10.0
+
+
+def test_reach_finds_the_robots_in_the_senders_range() -> None:
+    reach = Reach({1: RANGE_M, 2: RANGE_M, 3: RANGE_M, 4: UNLIMITED, 5: 2.0})
+    xy = np.array([[0.0, 0.0], [9.9, 0.0], [10.1, 0.0], [50.0, 50.0], [-1.0, -1.0]])
+    reach.place([1, 2, 3, 4, 5], xy)
+    assert reach.receivers(1) == (1, 2, 5)  # 3 is 10.1 m away, 4 far off
+    assert reach.receivers(3) == (2, 3)  # 1 is 10.1 m from it
+    assert reach.receivers(4) == (1, 2, 3, 4, 5)  # an unlimited radio reaches everyone
+    assert reach.receivers(5) == (1, 5)  # the sender's range counts, not the receiver's
+    reach.place([3], np.array([[200.0, 0.0]]))
+    assert reach.receivers(1) == (1, 2, 5) and reach.receivers(3) == (3,)
+
+
+def test_reach_is_the_whole_team_when_unlimited() -> None:
+    reach = Reach(dict.fromkeys([3, 1, 2], UNLIMITED))
+    reach.place([1, 2, 3], np.array([[0.0, 0.0], [1e6, 0.0], [0.0, 1e6]]))
+    assert not reach.limited and reach.receivers(2) == (1, 2, 3)
+
+
+class LinkWatch:
+    """Per tick: every link that delivered since the previous tick, with its length."""
+
+    def __init__(self) -> None:
+        self.delivered: dict[tuple[int, int, str], int] = {}
+        self.hops: list[tuple[float, int, int, float]] = []  # (t_s, src, dst, distance_m)
+
+    def on_tick(
+        self,
+        snapshot: Snapshot,
+        results: Sequence[StepResult],
+        bench: Bench,
+        obs: Mapping[int, Observation],
+    ) -> None:
+        xy = {r.id: r.pose[:2] for r in snapshot.robots}
+        for key, counters in bench.netem.counters().items():
+            if counters.delivered > self.delivered.get(key, 0):
+                src, dst, _ = key
+                d = math.dist(xy[src], xy[dst])
+                self.hops.append((snapshot.t_s, src, dst, d))
+            self.delivered[key] = counters.delivered
+
+
+def test_bench_delivers_in_range_and_never_beyond() -> None:
+    sc = scenario(30, RANGE_M, 20.0)
+    watch = LinkWatch()
+    result = run(sc, RunOptions(seed=3), recorder=watch, record_velocity=False)
+    assert result.bench.deliveries > 0
+    far = [hop for hop in watch.hops if hop[3] > RANGE_M]
+    assert far == [], f"delivered beyond {RANGE_M} m: {far[:3]}"
+    near = {(s, d) for _, s, d, _ in watch.hops}
+    assert len(near) > 10  # messages did flow, between robots in range
+
+
+def test_same_seed_same_trace_at_200_robots() -> None:
+    sc = scenario(200, None, 4.0)
+    a = run(sc, RunOptions(seed=5), record_velocity=False).summary
+    b = run(sc, RunOptions(seed=5), record_velocity=False).summary
+    assert a["messages_sent"] > 0
+    assert a["trace_hash"] == b["trace_hash"]
+
+
+def test_heard_reach_judges_by_the_senders_latest_state() -> None:
+    heard = HeardReach(1, {1: RANGE_M, 2: RANGE_M, 3: RANGE_M})
+    heard.moved((0.0, 0.0))
+    assert not heard.admits(2, None)  # no State from 2 yet: its position is unknown
+    assert heard.admits(2, (6.0, 0.0, 0.0))  # a State carries its sender's pose
+    assert heard.admits(2, None)  # judged by that State
+    assert not heard.admits(3, (12.0, 0.0, 0.0)) and not heard.admits(3, None)
+    heard.moved((5.0, 0.0))
+    assert heard.admits(3, None) and heard.dropped == 3
+    assert HeardReach(1, {}).admits(9, None)  # unlimited radios: everything passes
+
+
+def _leaders_per_object(log_roles: list[tuple[float, int, tuple[str, int, int]]]) -> int:
+    """The most robots leading one object (AttachLead, or carrying it as its leader) at one
+    sim time, after that time's changes."""
+    leading: dict[int, int] = {}
+    worst, i = 0, 0
+    while i < len(log_roles):
+        t_s = log_roles[i][0]
+        while i < len(log_roles) and log_roles[i][0] == t_s:
+            _, robot, (mode, obj, leader) = log_roles[i]
+            leading.pop(robot, None)
+            if mode == LEAD or (mode == TRANSPORT and leader == robot):
+                leading[robot] = obj
+            i += 1
+        counts: dict[int, int] = {}
+        for obj in leading.values():
+            counts[obj] = counts.get(obj, 0) + 1
+        worst = max([worst, *counts.values()])
+    return worst
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the search task's claims go to a fixed arbiter (team[j % n]), which a limited "
+    "radio may not reach: not yet correct when robots cannot all hear each other",
+)
+@pytest.mark.parametrize("seed", [1, 2])
+def test_search_with_a_10_m_range_completes_safely(seed: int) -> None:
+    sc = scenario(12, RANGE_M, 900.0)
+    result = run(sc, RunOptions(seed=seed, tau=0.0), record_velocity=False)
+    log = TASKS["search"].log_of(result.world)  # type: ignore[attr-defined]
+    assert check_safety(log) == []
+    assert _leaders_per_object(log.roles) <= 1
+    assert result.summary["completed"], result.summary["end_reason"]
