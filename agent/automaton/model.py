@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import KW_ONLY, dataclass, field
 from random import Random  # seeded instances only; never the module-level generator
 from types import MappingProxyType
-from typing import Any, cast
+from typing import Any
 
 from agent.automaton.kinds import AutomatonError as AutomatonError
 from agent.automaton.kinds import EdgeKind as EdgeKind
@@ -104,19 +104,20 @@ class View:
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
 
     # Typed reads of the automaton's variables. A variable keeps the type of its declared
-    # initial value (resets assign values of that type), so these only tell the type checker.
+    # initial value (resets assign values of that type), so these only tell the type checker
+    # (no typing.cast: guards read variables millions of times in a large team's run).
 
     def int_var(self, name: str) -> int:
         """An int variable's value."""
-        return cast(int, self.vars[name])
+        return self.vars[name]  # type: ignore[return-value]
 
     def float_var(self, name: str) -> float:
         """A float variable's value (timers included)."""
-        return cast(float, self.vars[name])
+        return self.vars[name]  # type: ignore[return-value]
 
     def tuple_var(self, name: str) -> tuple[Any, ...]:
         """A tuple variable's value."""
-        return cast(tuple[Any, ...], self.vars[name])
+        return self.vars[name]  # type: ignore[return-value]
 
 
 def lease_lapsed(view: View) -> bool:

@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, cast
+from typing import Any
 
 from agent.automaton.model import STOP, Actuation, View
 from wire.body import EVENT_GRASP_BROKEN, NO_OBJECT, ObjectSeen, Observation
@@ -143,24 +143,24 @@ def make_config(params: Mapping[str, Any]) -> SearchConfig:
 
 
 # -- what a guard or flow reads ------------------------------------------------------------------
-# Read every step, so these cast instead of checking. Variables are read with View.int_var,
-# float_var and tuple_var (their types are fixed by their declarations in
+# Read every step, so these neither check nor cast (a call each). Variables are read with
+# View.int_var, float_var and tuple_var (their types are fixed by their declarations in
 # `agent.tasks.search.automaton`; a tuple holds robot ids, bids or a table, as floats).
 
 
 def cfg(view: View) -> SearchConfig:
     """The task's parameters."""
-    return cast(SearchConfig, view.params["cfg"])
+    return view.params["cfg"]  # type: ignore[no-any-return]
 
 
 def obs_of(view: View) -> Observation:
     """The current observation (this task always steps on one)."""
-    return cast(Observation, view.obs)
+    return view.obs  # type: ignore[no-any-return]
 
 
 def role(view: View) -> str:
     """The current role, as the entry actions record it."""
-    return cast(str, view.vars["role"])
+    return view.vars["role"]  # type: ignore[return-value]
 
 
 def seen(view: View, obj: int) -> ObjectSeen | None:
