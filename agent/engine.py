@@ -453,11 +453,14 @@ class RoleEngine:
     # -- transitions -----------------------------------------------------------------------
 
     def _receive_self(self, step: _Step) -> None:
-        for mail in tuple(self._mailbox):
+        kept: list[_Mail] = []  # one pass: a large team's mailbox holds many mails a step
+        for mail in self._mailbox:
             edge = self._first_enabled(mail.event)
-            if edge is not None:
-                self._mailbox.remove(mail)
-                self._fire(edge, step)
+            if edge is None:
+                kept.append(mail)
+            else:
+                self._fire(edge, step)  # a self-transition: it touches no mailbox
+        self._mailbox = kept
         self._view.msg = None
 
     def _first_enabled(self, msg: Event) -> Edge | None:
