@@ -133,3 +133,22 @@ def test_search_with_a_10_m_range_completes_safely(seed: int) -> None:
     assert check_safety(log) == []
     assert _leaders_per_object(log.roles) <= 1
     assert result.summary["completed"], result.summary["end_reason"]
+
+
+def test_the_sensing_grid_sees_what_the_dense_broadcast_sees() -> None:
+    sc = scenario(60, None, 1.0)
+    from scenarios.resolve import resolve_scenario
+    from world.sensing import Sensor
+
+    sc = resolve_scenario(sc, 4)
+    rng = np.random.default_rng(4)
+    n, m = len(sc.robots), len(sc.objects)  # 60 robots, 90 objects
+    range_m, obj_r = rng.uniform(1.0, 4.0, n), rng.uniform(0.2, 0.6, m)
+    side = sc.arena.width_m
+    xy, obj_xy = rng.uniform(0, side, (n, 2)), rng.uniform(0, side, (m, 2))
+    dense = Sensor(sc, range_m, obj_r, dense=True)
+    grid = Sensor(sc, range_m, obj_r, dense=False)
+    for sensor in (dense, grid):
+        sensor.retire(3)
+    assert grid.scan(xy, obj_xy) == dense.scan(xy, obj_xy)
+    assert sum(len(seen) for seen in dense.scan(xy, obj_xy)[0]) > 10  # robots do see robots

@@ -9,9 +9,13 @@ Ranges are measured from the robot's centre. A robot sees:
   have their index in the scenario's ``obstacles`` list);
 * the goal rectangle, if its nearest point is within the radius (inside counts).
 
-Robots and objects are one broadcast of squared distances against thresholds computed once.
-Obstacles and walls are pruned by a precomputed grid (`world.obstacles`), so exact nearest
-points are computed only for the few that may be in range. Only hits are touched in Python.
+Robots and objects are one broadcast of squared distances against thresholds computed once, in
+a small team; from ``DENSE_PAIRS_MAX`` robot-body pairs on (a large team), the bodies are binned
+on a grid whose cell is the longest reach (sensing radius plus an object's radius), so only the
+pairs in neighbouring cells are measured: the same hits, in the same order, at a cost that
+grows with the team rather than its square. Obstacles and walls are pruned by a precomputed
+grid (`world.obstacles`), so exact nearest points are computed only for the few that may be in
+range. Only hits are touched in Python.
 """
 
 from __future__ import annotations
@@ -31,19 +35,35 @@ ObstacleHit = tuple[int, float, float, float]  # (obstacle id, x_m, y_m, distanc
 
 
 Scan = tuple[list[list[int]], list[list[int]], list[list[ObstacleHit]]]
+DENSE_PAIRS_MAX = 200_000  # robots x (robots + objects) up to which one broadcast is cheaper
+_NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
 class Sensor:
     """Range queries of one scenario: robots, objects, obstacles and walls, goal."""
 
-    def __init__(self, sc: Scenario, range_m: np.ndarray, obj_radius_m: np.ndarray) -> None:
+    def __init__(
+        self,
+        sc: Scenario,
+        range_m: np.ndarray,
+        obj_radius_m: np.ndarray,
+        *,
+        dense: bool | None = None,
+    ) -> None:
+        """`dense`: one broadcast of all pairs (True) or the grid (False); None: by size."""
         n = len(range_m)
         self._n = n
         self._range_m = range_m
         pad = np.concatenate([np.zeros(n), obj_radius_m])
-        self._thr2 = (range_m[:, None] + pad[None, :]) ** 2
-        self._mask = np.ones((n, n + len(obj_radius_m)), dtype=bool)
-        np.fill_diagonal(self._mask[:, :n], False)
+        self._pad = pad
+        self._active = np.ones(len(pad), dtype=bool)
+        self._dense = n * len(pad) <= DENSE_PAIRS_MAX if dense is None else dense
+        if self._dense:
+            self._thr2 = (range_m[:, None] + pad[None, :]) ** 2
+            self._mask = np.ones((n, len(pad)), dtype=bool)
+            np.fill_diagonal(self._mask[:, :n], False)
+        reach = float(range_m.max(initial=0.0) + pad.max(initial=0.0))
+        self._cell_m = max(reach, 1e-3)
         self._obstacles = static_obstacles(sc)
         bounds = (0.0, 0.0, sc.arena.width_m, sc.arena.height_m)
         grids = {r: ObstacleGrid(self._obstacles, bounds, r) for r in sorted(set(range_m.tolist()))}
@@ -52,7 +72,9 @@ class Sensor:
 
     def retire(self, obj_index: int) -> None:
         """Stop reporting an object."""
-        self._mask[:, self._n + obj_index] = False
+        self._active[self._n + obj_index] = False
+        if self._dense:
+            self._mask[:, self._n + obj_index] = False
 
     def scan(self, xy: np.ndarray, obj_xy: np.ndarray) -> Scan:
         """Per robot: indices of robots seen, of objects seen, and obstacle/wall hits."""
@@ -62,10 +84,13 @@ class Sensor:
     def _bodies(self, xy: np.ndarray, obj_xy: np.ndarray) -> tuple[list[list[int]], ...]:
         n = self._n
         targets = np.concatenate([xy, obj_xy])
-        d2 = (xy[:, None, 0] - targets[None, :, 0]) ** 2 + (
-            xy[:, None, 1] - targets[None, :, 1]
-        ) ** 2
-        rows, cols = np.nonzero((d2 <= self._thr2) & self._mask)
+        if self._dense:
+            d2 = (xy[:, None, 0] - targets[None, :, 0]) ** 2 + (
+                xy[:, None, 1] - targets[None, :, 1]
+            ) ** 2
+            rows, cols = np.nonzero((d2 <= self._thr2) & self._mask)
+        else:
+            rows, cols = self._near_pairs(xy, targets)
         robots: list[list[int]] = [[] for _ in range(n)]
         objects: list[list[int]] = [[] for _ in range(n)]
         for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
@@ -74,6 +99,39 @@ class Sensor:
             else:
                 objects[r].append(c - n)
         return robots, objects
+
+    def _near_pairs(self, xy: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(robot, body) index pairs in sensing range, sorted as np.nonzero sorts them, found
+        among the bodies of the 3 x 3 grid cells round each robot."""
+        n, cell_m = self._n, self._cell_m
+        cells = np.floor(targets / cell_m).astype(np.int64)
+        low = cells.min(axis=0) - 1
+        cells -= low
+        stride = int(cells[:, 1].max()) + 2
+        keys = cells[:, 0] * stride + cells[:, 1]
+        order = np.argsort(keys, kind="stable")
+        sorted_keys = keys[order]
+        rows_parts, cols_parts = [], []
+        for dx, dy in _NEIGHBOURS:
+            query = (cells[:n, 0] + dx) * stride + cells[:n, 1] + dy
+            lo = np.searchsorted(sorted_keys, query, "left")
+            count = np.searchsorted(sorted_keys, query, "right") - lo
+            total = int(count.sum())
+            if total == 0:
+                continue
+            starts = np.cumsum(count) - count
+            offsets = np.arange(total) - np.repeat(starts, count)
+            rows_parts.append(np.repeat(np.arange(n), count))
+            cols_parts.append(order[np.repeat(lo, count) + offsets])
+        if not rows_parts:
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        rows, cols = np.concatenate(rows_parts), np.concatenate(cols_parts)
+        d = xy[rows] - targets[cols]
+        thr = self._range_m[rows] + self._pad[cols]
+        ok = (d[:, 0] ** 2 + d[:, 1] ** 2 <= thr * thr) & self._active[cols] & (rows != cols)
+        rows, cols = rows[ok], cols[ok]
+        by_row = np.lexsort((cols, rows))
+        return rows[by_row], cols[by_row]
 
     def _obstacle_hits(self, xy: np.ndarray) -> list[list[ObstacleHit]]:
         hits: list[list[ObstacleHit]] = [[] for _ in range(self._n)]
