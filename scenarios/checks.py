@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 
+from scenarios.footprints import FootprintGrid
 from scenarios.geometry import (
     Circle,
     Footprint,
@@ -96,13 +97,17 @@ def _placed(sc: Scenario) -> list[tuple[str, Footprint]]:
 
 def _placement(sc: Scenario, kind: str) -> Iterator[str]:
     placed = _placed(sc)
+    grid = FootprintGrid()
+    for _, shape in placed:
+        grid.add(shape)
     for j, (path, shape) in enumerate(placed):
         if not path.startswith(kind):
             continue
         if not inside_rect(shape, _arena_rect(sc)):
             yield f"{path}.pose: lies (partly) outside the arena or in its wall"
-        for other_path, other in placed[:j]:
-            if overlaps(shape, other):
+        for k in grid.near(shape):
+            other_path, other = placed[k]
+            if k < j and overlaps(shape, other):
                 yield f"{path}.pose: overlaps {other_path}"
 
 

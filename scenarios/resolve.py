@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from scenarios.checks import check_scenario
+from scenarios.footprints import FootprintGrid
 from scenarios.geometry import (
     Circle,
     Footprint,
@@ -73,11 +74,13 @@ class _Placer:
     def __init__(self, sc: Scenario, seed: int, source: str) -> None:
         self.sc, self.source = sc, source
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, PLACEMENT_STREAM]))
-        self.taken: list[Footprint] = [obstacle_footprint(o) for o in sc.obstacles]
-        self.taken += [object_footprint(o) for o in sc.objects]
-        self.taken += [
-            Circle(r.pose[0], r.pose[1], sc.robot_type(r).diameter_m / 2) for r in sc.robots
-        ]
+        self.taken = FootprintGrid()
+        for shape in [obstacle_footprint(o) for o in sc.obstacles]:
+            self.taken.add(shape)
+        for shape in [object_footprint(o) for o in sc.objects]:
+            self.taken.add(shape)
+        for r in sc.robots:
+            self.taken.add(Circle(r.pose[0], r.pose[1], sc.robot_type(r).diameter_m / 2))
         self.clearance_m = sc.random.clearance_m if sc.random else 0.0
         goal = sc.goal
         self.goal: Footprint | None = None
@@ -102,7 +105,8 @@ class _Placer:
                 continue
             if avoid_goal and self.goal is not None and overlaps(probe, self.goal):
                 continue
-            if not any(overlaps(probe, other) for other in self.taken):
+            taken = self.taken.items
+            if not any(overlaps(probe, taken[k]) for k in self.taken.near(probe)):
                 return x, y, theta
         raise ScenarioError(self.source, [f"{path}: no free place found (arena too full?)"])
 
@@ -145,7 +149,7 @@ def _place_objects(placer: _Placer, sc: Scenario) -> list[CarriedObject]:
             k = int(placer.rng.integers(spec.k_min, spec.k_max + 1))
             v = int(placer.rng.integers(spec.v_min, spec.v_max + 1))
             obj = _random_object(spec, ident + n, pose, k, v)
-            placer.taken.append(object_footprint(obj))
+            placer.taken.add(object_footprint(obj))
             placed.append(obj)
         next_id = max(next_id, ident + spec.count)
     return placed
@@ -160,7 +164,7 @@ def _place_robots(placer: _Placer, sc: Scenario, groups: tuple[RandomRobots, ...
         for n in range(group.count):
             path = f"random.robots[{i}] (robot {n + 1} of {group.count})"
             pose = placer.draw(radius, placer.region(group.region_m), path, False)
-            placer.taken.append(Circle(pose[0], pose[1], radius))
+            placer.taken.add(Circle(pose[0], pose[1], radius))
             placed.append(Robot(id=ident + n, type=group.type, pose=pose))
         next_id = max(next_id, ident + group.count)
     return placed
