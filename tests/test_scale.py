@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from rolecast.sim.lockstep import Bench
 from rolecast.sim.world_run import RunOptions, run
 from rolecast.tasks.registry import TASKS
 from rolecast.tasks.search import check_safety
+from scenarios.load import load_scenario
 from wire.body import Observation
 from world.snapshot import Snapshot
 
@@ -120,19 +122,27 @@ def _leaders_per_object(log_roles: list[tuple[float, int, tuple[str, int, int]]]
     return worst
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the search task's claims go to a fixed arbiter (team[j % n]), which a limited "
-    "radio may not reach: not yet correct when robots cannot all hear each other",
-)
-@pytest.mark.parametrize("seed", [1, 2])
+PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "search" / "paper.toml"
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
 def test_search_with_a_10_m_range_completes_safely(seed: int) -> None:
-    sc = scenario(12, RANGE_M, 900.0)
+    # The paper's scene, 30 x 30 m: robots 10 m apart cannot hear each other.
+    sc = load_scenario(PAPER)
+    radio = sc.robot_types["xr4000"].model_copy(update={"comm_range_m": RANGE_M})
+    sc = sc.model_copy(update={"robot_types": {"xr4000": radio}})
     result = run(sc, RunOptions(seed=seed, tau=0.0), record_velocity=False)
     log = TASKS["search"].log_of(result.world)  # type: ignore[attr-defined]
-    assert check_safety(log) == []
-    assert _leaders_per_object(log.roles) <= 1
-    assert result.summary["completed"], result.summary["end_reason"]
+    replay = f"seed {seed}: {PAPER} with comm_range_m = {RANGE_M}"
+    assert check_safety(log) == [], replay
+    assert _leaders_per_object(log.roles) == 1, replay  # never two, and someone led
+    assert result.summary["completed"], f"{result.summary['end_reason']}; {replay}"
+
+
+def test_the_search_task_refuses_a_radio_too_short_for_its_claims() -> None:
+    sc = scenario(12, 5.0, 10.0)
+    with pytest.raises(ValueError, match="comm_range_m"):
+        run(sc, RunOptions(seed=1), record_velocity=False)
 
 
 def test_the_sensing_grid_sees_what_the_dense_broadcast_sees() -> None:

@@ -33,6 +33,7 @@ from agent.engine import RoleEngine
 from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.spec import EngineSpec
 from agent.tasks import search
+from agent.tasks.search.claims import handshake_margin_m
 from agent.tasks.search.flows import (
     COMMITMENTS,
     CONFIG_FIELDS,
@@ -41,6 +42,7 @@ from agent.tasks.search.flows import (
     TRANSPORT,
     SearchConfig,
     current_utility,
+    local_claims,
     make_config,
 )
 from rolecast.tasks.base import Binding, RunOptions
@@ -118,9 +120,34 @@ def engine_params(sc: Scenario, opts: RunOptions) -> dict[str, Any]:
         "reach_m": sc.arm_of(robot).rest_length_m,
         "sensing_m": rtype.sensing_radius_m,
         "lease_s": _lease_s(opts.loss_p),
+        "comm_range_m": _comm_range_m(sc),
     }
     config = make_config({"v_max": max([o.v for o in sc.objects], default=1.0), **given, **facts})
+    _check_range(config)
     return {"cfg": config, "deadlock_s": deadlock_s}
+
+
+def _comm_range_m(sc: Scenario) -> float:
+    """The team's shortest radio range (inf: unlimited)."""
+    finite = [v for r in sc.robots if (v := sc.robot_type(r).comm_range_m) is not None]
+    return min(finite, default=math.inf)
+
+
+def _check_range(c: SearchConfig) -> None:
+    """With a limited radio, claims are settled among the robots near an object
+    (`agent.tasks.search.claims.local_free`), which needs every robot that can see or lead an
+    object to hear every other that can, with a margin for moving during a recruit: ValueError
+    unless the radio reaches 2 x (sensing radius + largest object radius) + that margin."""
+    if not local_claims(c):
+        return
+    reach_m = c.sensing_m + max(c.obj_radius_m.values(), default=0.0)
+    need_m = 2 * reach_m + handshake_margin_m(c)
+    if c.comm_range_m < need_m:
+        raise ValueError(
+            f"robot_types.*.comm_range_m: the search task needs a radio range of at least "
+            f"{need_m:g} m (2 x (sensing radius + object radius) + the recruit's margin), "
+            f"got {c.comm_range_m:g} m"
+        )
 
 
 def _lease_s(loss_p: float) -> float:

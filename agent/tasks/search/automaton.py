@@ -181,6 +181,7 @@ from agent.tasks.search.lease import (
     send_welcome,
     welcomed,
 )
+from agent.tasks.search.local import lonely, step_down
 from agent.tasks.search.teamwork import (
     abort,
     attached_ok,
@@ -368,6 +369,7 @@ FROM_LEAD: tuple[Row, ...] = (
     (LEAD,      S, 10,  volunteer_ok, "volunteer", bid,             bid_refused,  "bid"),
     (LEAD,      S, 11,  resign_ok,    "resign",    drop,            None,         "resigned"),
     (LEAD,      S, 12,  attached_ok,  "attached",  count_attached,  None,         "attached"),
+    (EXPLORE,   A, 2,   lonely,       None,        step_down,       None,         "lonely"),
 )  # fmt: skip
 
 FROM_COMMITTED: tuple[Row, ...] = (

@@ -25,10 +25,12 @@ from agent.tasks.search.flows import (
     EXPLORE,
     LEAD,
     TRANSPORT,
+    SearchConfig,
     cfg,
     current_utility,
     distance_to,
     inward_heading,
+    local_claims,
     near_wall_heading,
     obs_of,
     role,
@@ -36,7 +38,7 @@ from agent.tasks.search.flows import (
     utility,
 )
 from wire.body import NO_OBJECT, ObjectSeen
-from wire.messages import Scalar
+from wire.messages import BROADCAST, Scalar
 
 NONE = float("-inf")  # "never", for times
 PEER_LOST = "peer_lost"  # injected by team mode's failure detector (`agent.process`)
@@ -81,8 +83,13 @@ def object_data(view: View, missing: int) -> dict[str, Scalar]:
 def arbiter(view: View, obj: int) -> int:
     """The team member that arbitrates claims on `obj`: ``team[obj % n]``, or, once that one
     is lost, the next member in team order (cyclically) that this robot does not know lost.
-    A robot once lost arbitrates nothing again, even once it is back (see `is_lost`)."""
-    team = cfg(view).team
+    A robot once lost arbitrates nothing again, even once it is back (see `is_lost`).
+
+    With a limited radio (`local_claims`) every robot is its own arbiter: see `local_free`."""
+    c = cfg(view)
+    if local_claims(c):
+        return view.robot
+    team = c.team
     lost = view.tuple_var("lost")
     if not lost:
         return team[obj % len(team)]
@@ -229,7 +236,18 @@ def candidate(view: View) -> ObjectSeen | None:
 
 def local_free(view: View, o: ObjectSeen) -> bool:
     """This robot arbitrates `o`, its table gives it no leader (but maybe this robot) and no
-    handover grace keeps it from granting `o`."""
+    handover grace keeps it from granting `o`.
+
+    With a limited radio (`local_claims`) a fixed arbiter may be out of reach, so no object is
+    free at sight: a finder claims it by a broadcast to the robots near it and listens for
+    ``claim_window_s`` (`agent.tasks.search.teamwork.claim_here_free`). The object's leader, or
+    an earlier claimer (earlier claim, then lower id), answers ``taken`` (`may_arbitrate`);
+    silence makes the finder the leader. A robot sees an object within its sensing radius of
+    the object's rim, and a leader stays by its object, so the robots that can claim or lead
+    one object lie within 2 x (sensing radius + object radius) of each other: the binding
+    requires the radio to reach that far. Safe while no claim or answer is lost."""
+    if local_claims(cfg(view)):
+        return False
     return (
         arbiter(view, o.id) == view.robot
         and table_leader(view, o.id) in (NO_OBJECT, view.robot)
@@ -281,7 +299,8 @@ def start_claim(view: View) -> Assign:
         "vol_leader": NO_OBJECT,
     }
     leader = table_leader(view, o.id)
-    if arbiter(view, o.id) == view.robot and leader != NO_OBJECT:  # it has a leader: join it
+    local = local_claims(cfg(view))
+    if arbiter(view, o.id) == view.robot and leader != NO_OBJECT and not local:  # join it
         assign.update(claim_obj=NO_OBJECT, vol_obj=o.id, vol_t=view.now_s, vol_leader=leader)
     if view.int_var("mem_obj") == o.id:
         assign["mem_obj"] = NO_OBJECT
@@ -306,10 +325,13 @@ def send_claim(view: View) -> list[Outgoing]:
 def send_claim_msg(view: View) -> list[Outgoing]:
     """The pending claim, to its object's arbiter (none when that is this robot)."""
     obj = view.int_var("claim_obj")
+    data: dict[str, Scalar] = {"j": obj, "t": view.int_var("claim_term")}
+    if local_claims(cfg(view)):  # to the robots near the object (see `local_free`)
+        return [msg("claim", BROADCAST, data, reliable=False)]
     dest = arbiter(view, obj)
     if dest == view.robot:
         return []
-    return [msg("claim", dest, {"j": obj, "t": view.int_var("claim_term")})]
+    return [msg("claim", dest, data)]
 
 
 def claim_over(view: View) -> bool:
@@ -369,14 +391,37 @@ def turn(view: View) -> Assign:
 
 
 def may_arbitrate(view: View) -> bool:
-    """The received claim is on an object this robot arbitrates and may grant now."""
+    """The received claim is on an object this robot arbitrates and may grant now; with a
+    limited radio, on the object this robot leads or claimed first (see `local_free`)."""
     j = int(md(view, "j"))
+    if local_claims(cfg(view)):
+        return _local_claimant(view, j)
     return arbiter(view, j) == view.robot and not in_grace(view, j)
 
 
+def _local_claimant(view: View, j: int) -> bool:
+    """This robot leads `j`, or claims it with the earlier claim (time, then id)."""
+    assert view.msg is not None
+    if view.int_var("obj") == j and leads(view):
+        return True
+    mine = (view.float_var("claim_t"), view.robot)
+    return (
+        role(view) == CLAIM
+        and view.int_var("claim_obj") == j
+        and mine
+        < (
+            view.msg.t_s,
+            sender(view),
+        )
+    )
+
+
 def arbitrate(view: View) -> Assign:
-    """Record the claim when the object has no leader (or this claimer leads it already)."""
+    """Record the claim when the object has no leader (or this claimer leads it already); with
+    a limited radio, nothing (the answer is always ``taken``)."""
     j = int(md(view, "j"))
+    if local_claims(cfg(view)):
+        return {}
     if table_leader(view, j) in (NO_OBJECT, sender(view)):
         row = (float(j), float(sender(view)), float(md(view, "t")))
         return {"claims": (*without(view.tuple_var("claims"), j, 3), *row)}
@@ -396,6 +441,8 @@ def defer_claim(view: View) -> Assign:
     """A claim this robot may not answer yet: in a handover grace, or sent by a robot that
     already knows of a loss which makes this robot the arbiter. Answered by `answer_deferred`
     once this robot arbitrates the object and its grace is over."""
+    if local_claims(cfg(view)):  # another robot's claim, on an object this one has no say on
+        return {}
     j, r = int(md(view, "j")), sender(view)
     rows = _without_claimer(view.tuple_var("deferred"), j, r)
     return {"deferred": (*rows, float(j), float(r), float(md(view, "t")))}
@@ -456,9 +503,10 @@ def send_deferred(view: View) -> list[Outgoing]:
 
 
 def answer_claim(view: View) -> list[Outgoing]:
-    """granted (to the object's leader) or taken (naming the leader)."""
+    """granted (to the object's leader) or taken (naming the leader; with a limited radio,
+    this robot: it leads the object or claimed it first)."""
     j = int(md(view, "j"))
-    leader = table_leader(view, j)
+    leader = view.robot if local_claims(cfg(view)) else table_leader(view, j)
     data = grant_data(view, j, int(md(view, "t")), leader)
     return [msg("granted" if leader == sender(view) else "taken", sender(view), data)]
 
@@ -584,11 +632,39 @@ def _answer_offer(view: View) -> Assign:
         return {}
     if m <= 0 or not _may_volunteer(view):
         return {}
-    d = distance_to(view, float(md(view, "x")), float(md(view, "y")))
+    x, y = float(md(view, "x")), float(md(view, "y"))
+    d, reach_m = distance_to(view, x, y), recruit_reach_m(cfg(view), j)
+    if d > reach_m:
+        return _head_for(view, x, y, d - reach_m)
     bid = utility(view, float(md(view, "v")), m - 1, d)
     if bid - current_utility(view) <= cfg(view).tau:
         return {}
     return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
+
+
+def _head_for(view: View, x: float, y: float, gap_m: float) -> Assign:
+    """An explorer that hears an offer from beyond its recruit reach walks towards the object
+    (until it is near enough to volunteer, at a later offer)."""
+    if role(view) != EXPLORE:
+        return {}
+    px, py = obs_of(view).pose[0], obs_of(view).pose[1]
+    heading = math.atan2(y - py, x - px)
+    return {"heading": heading, "turn_t": view.now_s + gap_m / cfg(view).speed_mps + 1.0}
+
+
+def recruit_reach_m(c: SearchConfig, obj: int) -> float:
+    """How far from object `obj` a robot may volunteer to its leader: anywhere with an
+    unlimited radio; with a limited one, near enough that the leader (within sensing range of
+    the object's rim) still hears it, and it the recruit, after both moved for the volunteer's
+    timeout (so the leader never counts a robot its recruit cannot reach)."""
+    if not local_claims(c):
+        return math.inf
+    return c.comm_range_m - (c.sensing_m + c.obj_radius_m[obj]) - handshake_margin_m(c)
+
+
+def handshake_margin_m(c: SearchConfig) -> float:
+    """How much a volunteer and its leader may move apart before the recruit comes."""
+    return 2 * c.speed_mps * c.vol_timeout_s
 
 
 def registered_by_offer(view: View) -> Assign:
@@ -606,6 +682,8 @@ def registered_by_offer(view: View) -> Assign:
     assert view.msg is not None
     j, t = int(md(view, "j")), view.msg.data.get("t")
     team = cfg(view).team
+    if local_claims(cfg(view)):  # no tables kept for others: a leader answers for itself
+        return {}
     if t is None or team[j % len(team)] == view.robot or arbiter(view, j) != view.robot:
         return {}
     if table_leader(view, j) != NO_OBJECT:

@@ -71,6 +71,8 @@ DEFAULTS: Mapping[str, Any] = {
     "detour_s": 4.0,
     "handover_s": 5.0,
     "lease_s": 2.25,  # the binding gives the run's: agent.liveness.lease_s of its deadline
+    "comm_range_m": math.inf,  # the binding gives the team's radio range
+    "claim_window_s": 1.0,
 }
 
 TOUCH_M = 0.05  # closer than this to an object in the way, a robot backs off before going round
@@ -126,6 +128,14 @@ class SearchConfig:
     detour_s: float
     handover_s: float  # a new arbiter's grace: it grants no new claim on what it took over
     lease_s: float  # a robot not stepped for longer has lost every claim (peers may lose it)
+    comm_range_m: float  # the shortest radio range in the team (inf: every robot hears all)
+    claim_window_s: float  # with a limited radio: how long a claimer listens before it leads
+
+
+def local_claims(c: SearchConfig) -> bool:
+    """Claims are settled among the robots near the object (a limited radio), not by a fixed
+    arbiter (`agent.tasks.search.claims`)."""
+    return c.comm_range_m < math.inf
 
 
 CONFIG_FIELDS = frozenset(f.name for f in fields(SearchConfig))

@@ -53,6 +53,7 @@ from agent.tasks.search.flows import (
     distance_to,
     grasping,
     in_place,
+    local_claims,
     role,
     seen,
     target_xy,
@@ -574,7 +575,10 @@ def release_lost(view: View) -> Assign:
 
 def _claim_here(view: View) -> bool:
     j = view.int_var("claim_obj")
-    return j != NO_OBJECT and arbiter(view, j) == view.robot and not in_grace(view, j)
+    if j == NO_OBJECT or arbiter(view, j) != view.robot or in_grace(view, j):
+        return False
+    c = cfg(view)  # a limited radio: the claim is this robot's once nobody answered in time
+    return not local_claims(c) or view.now_s >= view.float_var("claim_t") + c.claim_window_s
 
 
 def claim_here_free(view: View) -> bool:
