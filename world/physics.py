@@ -133,6 +133,7 @@ class Grip:
     latch_local: Vec
     anchor_local: Vec
     deflection_sq_max: float
+    centred: bool = False  # both bodies' centres of gravity at their origins (`_deflection_sq`)
 
 
 def _ground_joints(
@@ -303,7 +304,9 @@ class Physics:
         self.space.add(spring)
         latch_xy, anchor_xy = (latch.x, latch.y), (anchor_local.x, anchor_local.y)
         limit_sq = arm.deflection_m_max**2
-        self.grips[index] = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq)
+        centred = robot.body.center_of_gravity == (0, 0) == obj.body.center_of_gravity
+        grip = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq, centred)
+        self.grips[index] = grip
         self._grip_cache = None
         return True
 
@@ -331,8 +334,18 @@ class Physics:
 
     def _deflection_sq(self, grip: Grip) -> float:
         robot, obj = self.robots[grip.robot].body, self.objects[grip.obj].body
-        d = obj.local_to_world(grip.anchor_local) - robot.local_to_world(grip.latch_local)
-        return float(d.length_squared)
+        if not grip.centred:
+            d = obj.local_to_world(grip.anchor_local) - robot.local_to_world(grip.latch_local)
+            return float(d.length_squared)
+        # chipmunk's local_to_world of a body whose centre of gravity is its origin, in plain
+        # floats (the same operations in the same order, so the same bits), without its objects
+        (rx, ry), (ox, oy) = robot.position, obj.position
+        ra, oa = robot.angle, obj.angle
+        (lx, ly), (ax, ay) = grip.latch_local, grip.anchor_local
+        rc, rs, oc, os_ = math.cos(ra), math.sin(ra), math.cos(oa), math.sin(oa)
+        dx = (oc * ax + -os_ * ay + ox) - (rc * lx + -rs * ly + rx)
+        dy = (os_ * ax + oc * ay + oy) - (rs * lx + rc * ly + ry)
+        return dx**2 + dy**2  # as Vec2d.length_squared
 
     def _overloaded(self) -> list[Grip]:
         if len(self.grips) < VECTOR_GRIPS_MIN:  # a few: cheaper one by one
