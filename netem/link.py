@@ -28,7 +28,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from random import Random  # seeded instances only; never the module-level generator
-from typing import NamedTuple
 
 from netem.faults import LinkFaults
 
@@ -58,15 +57,6 @@ class LinkCounters:
         return self.sent == self.delivered + self.dropped - self.duplicated
 
 
-class _Draws(NamedTuple):
-    loss: float
-    burst_loss: float
-    burst_step: float
-    duplicate: float
-    jitter: tuple[float, float]  # one per possible copy
-    reorder: tuple[float, float]
-
-
 class Link:
     """One directed link and one message kind, with its own seeded generator."""
 
@@ -83,43 +73,44 @@ class Link:
 
     def receive(self, now_s: float) -> list[float]:
         """Sim times at which copies of a message arriving at now_s are delivered."""
+        counters = self.counters
+        counters.sent += 1
         if self.perfect:
-            self.counters.sent += 1
-            self.counters.delivered += 1
+            counters.delivered += 1
             return [now_s]
-        draws = self._draw()
-        self.counters.sent += 1
-        if self.faults_until_s is not None and now_s >= self.faults_until_s:
-            return self._deliver([now_s])
-        lost = self._burst_lost(draws) or draws.loss < self.faults.loss_p
-        if lost or self.faults.partitioned(now_s):
-            self.counters.dropped += 1
-            return []
-        copies = 2 if draws.duplicate < self.faults.duplicate_p else 1
-        return self._deliver(sorted(now_s + self._delay_s(draws, i) for i in range(copies)))
-
-    def _draw(self) -> _Draws:
         if self._rng is None:
             self._rng = Random(self._seed)
-        r = self._rng.random  # DRAWS_PER_MESSAGE calls, in the order of the fields
-        return _Draws(r(), r(), r(), r(), (r(), r()), (r(), r()))
+        r = self._rng.random  # DRAWS_PER_MESSAGE draws, in this order, whatever happens
+        loss, burst_loss, burst_step, duplicate = r(), r(), r(), r()
+        jitter, reorder = (r(), r()), (r(), r())
+        if self.faults_until_s is not None and now_s >= self.faults_until_s:
+            return self._deliver([now_s])
+        faults = self.faults
+        lost = self._burst_lost(burst_loss, burst_step) or loss < faults.loss_p
+        if lost or (faults.partitions and faults.partitioned(now_s)):
+            counters.dropped += 1
+            return []
+        first = now_s + self._delay_s(jitter[0], reorder[0])
+        if duplicate >= faults.duplicate_p:
+            return self._deliver([first])
+        return self._deliver(sorted((first, now_s + self._delay_s(jitter[1], reorder[1]))))
 
-    def _burst_lost(self, draws: _Draws) -> bool:
+    def _burst_lost(self, burst_loss: float, burst_step: float) -> bool:
         burst = self.faults.burst
         if burst is None:
             return False
-        lost = draws.burst_loss < (burst.loss_bad if self.bad else burst.loss_good)
+        lost = burst_loss < (burst.loss_bad if self.bad else burst.loss_good)
         # Step after deciding, so the first message meets the initial (good) state.
         if self.bad:
-            self.bad = draws.burst_step >= burst.p_bad_to_good
+            self.bad = burst_step >= burst.p_bad_to_good
         else:
-            self.bad = draws.burst_step < burst.p_good_to_bad
+            self.bad = burst_step < burst.p_good_to_bad
         return lost
 
-    def _delay_s(self, draws: _Draws, copy: int) -> float:
+    def _delay_s(self, jitter: float, reorder: float) -> float:
         faults = self.faults
-        delay_s = faults.delay_s + draws.jitter[copy] * faults.jitter_s
-        if draws.reorder[copy] < faults.reorder_p:
+        delay_s = faults.delay_s + jitter * faults.jitter_s
+        if reorder < faults.reorder_p:
             delay_s += faults.reorder_delay_s
         return delay_s
 

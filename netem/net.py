@@ -91,7 +91,8 @@ class Netem:
                 counters.delivered += 1
                 out.append((dst, now_s))
             else:
-                out.extend((dst, t_s) for t_s in link.receive(now_s))
+                for t_s in link.receive(now_s):
+                    out.append((dst, t_s))
         return out
 
     def counters(self) -> dict[LinkKey, LinkCounters]:
