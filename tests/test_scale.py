@@ -8,6 +8,7 @@ applies the same rule on receive (``netem.heard``). The search scenarios here ar
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -162,3 +163,44 @@ def test_the_sensing_grid_sees_what_the_dense_broadcast_sees() -> None:
         sensor.retire(3)
     assert grid.scan(xy, obj_xy) == dense.scan(xy, obj_xy)
     assert sum(len(seen) for seen in dense.scan(xy, obj_xy)[0]) > 10  # robots do see robots
+
+
+class _Published:
+    """A bus that records what is published (the shell's handlers are called directly)."""
+
+    def __init__(self) -> None:
+        self.published: list[tuple[str, object]] = []
+
+    def publish(self, key: str, msg: object) -> None:
+        self.published.append((key, msg))
+
+    def flush(self) -> None:
+        pass
+
+
+def test_team_mode_admits_only_peers_in_range() -> None:
+    from agent.process import RobotConfig, RobotProcess
+    from netem.faults import LinkFaults, NetemConfig
+    from netem.net import Netem
+    from wire.bus import event_key, obs_key, state_key
+    from wire.messages import Event, State
+    from world.sim import WorldSim
+
+    comm = PAPER.parents[1] / "manipulation" / "comm-failure.toml"
+    sim = WorldSim(load_scenario(comm), 1)
+    engine = TASKS["manipulation"].engines(sim.scenario, RunOptions(seed=1))[1]
+    cfg = RobotConfig("t", 1, (2,), 1.1, rtf=10.0, comm_range_m=((1, 3.0), (2, 3.0)))
+    proc = RobotProcess(cfg, engine, _Published(), Netem(NetemConfig(LinkFaults()), 1))  # type: ignore[arg-type]
+    proc.inbound.ready_wall_s = time.monotonic()
+    first = sim.observe()[1]
+    proc._on_obs(obs_key("t", 1), first)  # the robot's own position, from its observation
+    assert proc.counters["steps"] == 1
+    x, y, _ = first.pose
+    far, near = (x + 3.5, y, 0.0), (x + 2.5, y, 0.0)
+    offer = Event(2, 9, first.t_s, 1, "offer")
+    assert not proc._admit(event_key("t", 2), offer)  # no State from 2 yet: position unknown
+    assert not proc._admit(state_key("t", 2), State(2, 1, first.t_s, "Lead", pose=far))
+    assert not proc._admit(event_key("t", 2), offer)  # judged by that State: 3.5 m away
+    assert proc._admit(state_key("t", 2), State(2, 2, first.t_s, "Lead", pose=near))
+    assert proc._admit(event_key("t", 2), offer)
+    assert proc.reach.dropped == 3
