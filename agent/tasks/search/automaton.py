@@ -91,6 +91,13 @@ roles react:
   deadline) plus a few retransmissions; a claim a robot would have to send itself waits in
   Claim until the grace is over (``lead_here``, ``join_here``).
 
+*A limited radio* (a robot type's ``comm_range_m``): a fixed arbiter may be out of reach, so
+every robot is its own arbiter and a claim is a broadcast to the robots near the object: the
+finder listens for ``claim_window_s``, the object's leader or an earlier claimer answers
+``taken``, silence makes it the leader (`claims.local_free`); a robot volunteers only to
+leaders its recruit can reach, an explorer walks towards a farther offer, and a leader nobody
+joins within ``local.LONELY_S`` steps down (``lonely``; `agent.tasks.search.local`).
+
 Reallocations (dashed in the paper's Fig. 12): Explore→Approach, Attach→Approach,
 AttachLead→Approach (only with nobody committed; it remembers its object), Approach→AttachLead,
 and Approach(j1)→Approach(j2): ``approach_other``, an edge from Approach to its parent
