@@ -86,7 +86,7 @@ def scale(
     from rolecast.perf import scale as perf
 
     sizes = guard(lambda: _sizes(robots))
-    result = perf.measure(sizes, range_m or None, seconds, seed)
+    result = guard(lambda: perf.measure(sizes, range_m or None, seconds, seed))
     typer.echo(json.dumps(result) if as_json else perf.report(result))
 
 

@@ -116,8 +116,11 @@ def measure(sizes: list[int], range_m: float | None, sim_s: float, seed: int) ->
     for robots in sizes:
         argv = [sys.executable, "-m", "rolecast.perf.scale", str(robots), repr(range_m)]
         argv += [repr(sim_s), str(seed)]
-        out = subprocess.run(argv, check=True, capture_output=True, text=True).stdout
-        rows.append(json.loads(out))
+        done = subprocess.run(argv, check=False, capture_output=True, text=True)
+        if done.returncode != 0:  # a scenario the task refuses (too short a radio, say)
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise ValueError(f"{robots} robots: {last.partition(': ')[2] or last}")
+        rows.append(json.loads(done.stdout))
     return {"rows": rows, "cores": os.cpu_count() or 1, "load_avg_1m": os.getloadavg()[0]}
 
 
