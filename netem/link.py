@@ -14,7 +14,9 @@ each copy is delayed by ``delay_s + U[0, jitter_s]`` plus ``reorder_delay_s`` wi
 ``reorder_p``. From ``faults_until_s`` on, the link is perfect.
 
 Every message consumes exactly ``DRAWS_PER_MESSAGE`` numbers from the link's generator,
-whatever happens to it. So message *i*'s fate depends only on the seed, *i* and the faults,
+whatever happens to it. A *perfect* link (no faults at all: ``LinkFaults()``) draws nothing and
+makes no generator, since no draw could change a message's fate there: the fast path that keeps
+a large fault-free team cheap. So message *i*'s fate depends only on the seed, *i* and the faults,
 and two runs that differ in one fault rate (say loss_p 0.1 vs 0.2) see the same jitter and
 duplication for the same messages: common random numbers, which make sweeps less noisy.
 
@@ -26,11 +28,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from random import Random  # seeded instances only; never the module-level generator
-from typing import NamedTuple
 
 from netem.faults import LinkFaults
 
 DRAWS_PER_MESSAGE = 8
+PERFECT = LinkFaults()
 
 
 @dataclass
@@ -55,15 +57,6 @@ class LinkCounters:
         return self.sent == self.delivered + self.dropped - self.duplicated
 
 
-class _Draws(NamedTuple):
-    loss: float
-    burst_loss: float
-    burst_step: float
-    duplicate: float
-    jitter: tuple[float, float]  # one per possible copy
-    reorder: tuple[float, float]
-
-
 class Link:
     """One directed link and one message kind, with its own seeded generator."""
 
@@ -74,41 +67,50 @@ class Link:
         self.faults_until_s = faults_until_s
         self.counters = LinkCounters()
         self.bad = False  # Gilbert–Elliott state; every chain starts good
-        self._rng = Random(seed)
+        self.perfect = faults == PERFECT
+        self._seed = seed
+        self._rng: Random | None = None  # made on the first draw: a perfect link never draws
 
     def receive(self, now_s: float) -> list[float]:
         """Sim times at which copies of a message arriving at now_s are delivered."""
-        draws = self._draw()
-        self.counters.sent += 1
+        counters = self.counters
+        counters.sent += 1
+        if self.perfect:
+            counters.delivered += 1
+            return [now_s]
+        if self._rng is None:
+            self._rng = Random(self._seed)
+        r = self._rng.random  # DRAWS_PER_MESSAGE draws, in this order, whatever happens
+        loss, burst_loss, burst_step, duplicate = r(), r(), r(), r()
+        jitter, reorder = (r(), r()), (r(), r())
         if self.faults_until_s is not None and now_s >= self.faults_until_s:
             return self._deliver([now_s])
-        lost = self._burst_lost(draws) or draws.loss < self.faults.loss_p
-        if lost or self.faults.partitioned(now_s):
-            self.counters.dropped += 1
+        faults = self.faults
+        lost = self._burst_lost(burst_loss, burst_step) or loss < faults.loss_p
+        if lost or (faults.partitions and faults.partitioned(now_s)):
+            counters.dropped += 1
             return []
-        copies = 2 if draws.duplicate < self.faults.duplicate_p else 1
-        return self._deliver(sorted(now_s + self._delay_s(draws, i) for i in range(copies)))
+        first = now_s + self._delay_s(jitter[0], reorder[0])
+        if duplicate >= faults.duplicate_p:
+            return self._deliver([first])
+        return self._deliver(sorted((first, now_s + self._delay_s(jitter[1], reorder[1]))))
 
-    def _draw(self) -> _Draws:
-        u = [self._rng.random() for _ in range(DRAWS_PER_MESSAGE)]
-        return _Draws(u[0], u[1], u[2], u[3], (u[4], u[5]), (u[6], u[7]))
-
-    def _burst_lost(self, draws: _Draws) -> bool:
+    def _burst_lost(self, burst_loss: float, burst_step: float) -> bool:
         burst = self.faults.burst
         if burst is None:
             return False
-        lost = draws.burst_loss < (burst.loss_bad if self.bad else burst.loss_good)
+        lost = burst_loss < (burst.loss_bad if self.bad else burst.loss_good)
         # Step after deciding, so the first message meets the initial (good) state.
         if self.bad:
-            self.bad = draws.burst_step >= burst.p_bad_to_good
+            self.bad = burst_step >= burst.p_bad_to_good
         else:
-            self.bad = draws.burst_step < burst.p_good_to_bad
+            self.bad = burst_step < burst.p_good_to_bad
         return lost
 
-    def _delay_s(self, draws: _Draws, copy: int) -> float:
+    def _delay_s(self, jitter: float, reorder: float) -> float:
         faults = self.faults
-        delay_s = faults.delay_s + draws.jitter[copy] * faults.jitter_s
-        if draws.reorder[copy] < faults.reorder_p:
+        delay_s = faults.delay_s + jitter * faults.jitter_s
+        if reorder < faults.reorder_p:
             delay_s += faults.reorder_delay_s
         return delay_s
 

@@ -51,6 +51,7 @@ from agent.engine import RoleEngine, StepResult, Transition
 from agent.liveness import heartbeat_deadline_s, lease_s
 from netem.faults import NetemConfig, loss_kinds_text
 from netem.net import Netem
+from netem.reach import UNLIMITED, Reach
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
 from rolecast.sim.trace import Overlap, exclusive_overlaps
@@ -63,7 +64,7 @@ from wire.messages import Event, Scalar
 from world.sim import WorldSim
 from world.snapshot import Snapshot
 
-__all__ = ["RunOptions", "TickRecorder", "WorldRun", "run", "run_file"]
+__all__ = ["RunOptions", "TickRecorder", "WorldRun", "run", "run_file", "setup"]
 
 Velocities = dict[int, list[tuple[float, float, str]]]
 PEER_LOST = "peer_lost"  # the event team mode's failure detector injects (agent.process)
@@ -110,18 +111,8 @@ def run(
     """Run a scenario in bench mode until its task ends or time runs out (recorder: per tick;
     kill: robot -> sim time at which it dies; pause: robot -> (start_s, end_s) it is stopped
     for; netem: the network's faults instead of opts.loss_p's; see the module docstring)."""
-    world = WorldSim(scenario, child_seed(opts.seed, "world"))
+    world, binding, engines, bench = setup(scenario, opts, netem)
     sc = world.scenario
-    binding = binding_for(sc)
-    engines = binding.engines(sc, opts)
-    binding.attach(world, engines)
-    config = netem if netem is not None else opts.netem()
-    bench = Bench(
-        sc.team,
-        engines,
-        Netem(config, child_seed(opts.seed, "net")),
-        sc.dt_s * sc.sense_every_steps,
-    )
     limit_s = opts.duration_s_max or sc.duration_s_max
     obs = world.observe()
     drops = 0
@@ -149,6 +140,7 @@ def run(
         if pauses is not None:
             pauses.commanded(commands)
         obs = world.step_to_sense({**commands, **last} if last else commands)
+        bench.reach.place(world.robot_ids, world.robot_xy())
     drops += _drops(obs)
     if pauses is not None:
         pauses.resume_all(bench)
@@ -156,6 +148,34 @@ def run(
     if pauses is not None:
         summary["paused"] = pauses.report()
     return WorldRun(bench, world, summary, velocities)
+
+
+def setup(
+    scenario: Scenario, opts: RunOptions, netem: NetemConfig | None = None
+) -> tuple[WorldSim, Binding, dict[int, RoleEngine], Bench]:
+    """The world, the task's binding, the engines and the bench of a run, before its first
+    tick (the robots' positions placed on the bench's radio reach)."""
+    world = WorldSim(scenario, child_seed(opts.seed, "world"))
+    sc = world.scenario
+    binding = binding_for(sc)
+    engines = binding.engines(sc, opts)
+    binding.attach(world, engines)
+    config = netem if netem is not None else opts.netem()
+    bench = Bench(
+        sc.team,
+        engines,
+        Netem(config, child_seed(opts.seed, "net")),
+        sc.dt_s * sc.sense_every_steps,
+        reach_of(sc),
+    )
+    bench.reach.place(world.robot_ids, world.robot_xy())
+    return world, binding, engines, bench
+
+
+def reach_of(sc: Scenario) -> Reach:
+    """Each robot's radio range, from its type (``comm_range_m``; unset: unlimited)."""
+    ranges = {r.id: sc.robot_type(r).comm_range_m for r in sc.robots}
+    return Reach({r: UNLIMITED if v is None else v for r, v in ranges.items()})
 
 
 def _summary(

@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, cast
+from typing import Any
 
 from agent.automaton.model import STOP, Actuation, View
 from wire.body import EVENT_GRASP_BROKEN, NO_OBJECT, ObjectSeen, Observation
@@ -71,6 +71,8 @@ DEFAULTS: Mapping[str, Any] = {
     "detour_s": 4.0,
     "handover_s": 5.0,
     "lease_s": 2.25,  # the binding gives the run's: agent.liveness.lease_s of its deadline
+    "comm_range_m": math.inf,  # the binding gives the team's radio range
+    "claim_window_s": 1.0,
 }
 
 TOUCH_M = 0.05  # closer than this to an object in the way, a robot backs off before going round
@@ -126,6 +128,14 @@ class SearchConfig:
     detour_s: float
     handover_s: float  # a new arbiter's grace: it grants no new claim on what it took over
     lease_s: float  # a robot not stepped for longer has lost every claim (peers may lose it)
+    comm_range_m: float  # the shortest radio range in the team (inf: every robot hears all)
+    claim_window_s: float  # with a limited radio: how long a claimer listens before it leads
+
+
+def local_claims(c: SearchConfig) -> bool:
+    """Claims are settled among the robots near the object (a limited radio), not by a fixed
+    arbiter (`agent.tasks.search.claims`)."""
+    return c.comm_range_m < math.inf
 
 
 CONFIG_FIELDS = frozenset(f.name for f in fields(SearchConfig))
@@ -143,24 +153,24 @@ def make_config(params: Mapping[str, Any]) -> SearchConfig:
 
 
 # -- what a guard or flow reads ------------------------------------------------------------------
-# Read every step, so these cast instead of checking. Variables are read with View.int_var,
-# float_var and tuple_var (their types are fixed by their declarations in
+# Read every step, so these neither check nor cast (a call each). Variables are read with
+# View.int_var, float_var and tuple_var (their types are fixed by their declarations in
 # `agent.tasks.search.automaton`; a tuple holds robot ids, bids or a table, as floats).
 
 
 def cfg(view: View) -> SearchConfig:
     """The task's parameters."""
-    return cast(SearchConfig, view.params["cfg"])
+    return view.params["cfg"]  # type: ignore[no-any-return]
 
 
 def obs_of(view: View) -> Observation:
     """The current observation (this task always steps on one)."""
-    return cast(Observation, view.obs)
+    return view.obs  # type: ignore[no-any-return]
 
 
 def role(view: View) -> str:
     """The current role, as the entry actions record it."""
-    return cast(str, view.vars["role"])
+    return view.vars["role"]  # type: ignore[return-value]
 
 
 def seen(view: View, obj: int) -> ObjectSeen | None:
