@@ -393,6 +393,7 @@ def _dropped_fault_free(row: Mapping[str, str]) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # about 100 s on 2 cores: this catches a hang, not a slow machine
 def test_a_fixed_seed_batch_is_safe(tmp_path: Path) -> None:
     jobs = [
         Job(Case(2024, i, ("manipulation", "search", "patrol")[i % 3], BATCH_DROP), shrink=False)
