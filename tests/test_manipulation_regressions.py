@@ -39,14 +39,14 @@ import pytest
 
 from agent.automaton.model import View
 from agent.tasks import manipulation
-from agent.tasks.manipulation import flows
+from agent.tasks.manipulation import failover, flows
 from agent.tasks.manipulation.automaton import _implicit_take
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
 from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
 from rolecast.sim.world_run import RunOptions, run_file
-from wire.messages import State
+from wire.messages import Event, State
 
 RESIGN = (
     Path(__file__).resolve().parents[1] / "scenarios" / "manipulation" / "leadership-resign.toml"
@@ -199,3 +199,16 @@ def test_a_leader_slows_then_stops_as_a_followers_arm_nears_its_limit() -> None:
     half = (flows.LEAD_SLOW + flows.ARM_SOFT) / 2
     assert keep({2: half * 0.1, 3: 0.0}) == pytest.approx(0.5)
     assert keep({}) == 1.0 and keep({2: 0.2}) == 0.0
+
+
+def test_a_loss_the_lost_leader_came_back_from_elects_nobody() -> None:
+    """Team-mode chaos `--replay 7:74`: robot 3 lost leader 1 in a cut, its entry into Lead
+    waited while robot 4 still heard robot 1 (`agent.engine`), the cut healed, and the waiting
+    loss then made robot 3 leader beside robot 1, whose lease had come back. A lost robot heard
+    again (its state back in the view) holds the lead by its state, and the loss elects nobody."""
+    view = _follower(3, {4: _state(4, FOLLOW, 1)})
+    view.msg = Event(1, 1, 23.1, 3, failover.PEER_LOST, data={"peer": 1, "reason": "heartbeat"})
+    assert failover._elect_me(view)  # robot 1 gone, robot 3 the lowest survivor
+    lapsed = State(1, 9, 23.4, FOLLOW, 1, data={"lapsed": True})
+    view.peers = {**view.peers, 1: lapsed}  # heard again before the loss was handled
+    assert not failover._elect_me(view) and not failover._elect_other(view)

@@ -55,9 +55,12 @@ def holds_lead(state: State) -> bool:
 
 
 def lead_gone(view: View) -> bool:
-    """No surviving peer holds the lead."""
-    lost = _lost(view)
-    return not any(holds_lead(s) and s.sender != lost for s in view.peers.values())
+    """No surviving peer holds the lead. The lost robot's state was forgotten with its loss; if
+    it is heard again before the loss is handled (an entry into Lead waits while the loss is
+    disputed, `agent.engine`), it counts again: a loss it came back from elects nobody beside
+    it (team-mode chaos `--replay 7:74`: a cut healed while the successor waited, and the old
+    leader's lease came back as the successor took the lead)."""
+    return not any(holds_lead(s) for s in view.peers.values())
 
 
 def docked_distances(view: View) -> dict[int, float]:
@@ -71,8 +74,7 @@ def lowest_survivor(view: View) -> bool:
     """This robot has the lowest id among the survivors it knows of (a rule that needs no
     more knowledge than who survives: robots that missed a teammate's docked report, say
     while it was cut off, would disagree on who is best placed)."""
-    lost = _lost(view)
-    return view.robot <= min((r for r in view.peers if r != lost), default=view.robot)
+    return view.robot <= min(view.peers, default=view.robot)  # the lost one: see `lead_gone`
 
 
 def _handing_over(view: View) -> bool:
