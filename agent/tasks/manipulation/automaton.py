@@ -241,28 +241,8 @@ def _return_due(view: View) -> bool:
     if view.vars["reason"] == "backup" and view.int_var("prev") not in view.peers:
         return False  # nobody to give it back to: `_backup_over_alone`
     if view.vars["reason"] == "backup":
-        return lead_s >= _backup_due_s(view)
+        return lead_s >= float(f.p(view, "backup_s"))
     return view.vars["reason"] == "request" and f.obstacle_passed(view)
-
-
-BACKUPS_MAX = 3  # a backup grows to at most (1 + BACKUPS_MAX) x backup_s
-BACKUP_SAME_M = 1.0  # a backup begun this near the previous one's start is a repeat
-
-
-def _backup_due_s(view: View) -> float:
-    """How long this backup lasts: ``backup_s``, once more for each backup this robot began
-    at the same place just before (`_backing_from_here`)."""
-    return float(f.p(view, "backup_s")) * (1 + view.int_var("backups"))
-
-
-def _backing_from_here(view: View) -> dict[str, Value]:
-    """Taking the lead to back the formation up: count the repeat if this robot's previous
-    backup began here too. A formation that returns to the same obstacle after a backup was
-    not backed up far enough to turn past it: the paper's fixed reversal, repeated, loops."""
-    x, y, _ = f.obs_of(view).pose
-    near = math.hypot(x - view.float_var("backup_x"), y - view.float_var("backup_y"))
-    repeats = min(BACKUPS_MAX, view.int_var("backups") + 1) if near < BACKUP_SAME_M else 0
-    return {"backups": repeats, "backup_x": x, "backup_y": y}
 
 
 def _blocked(view: View) -> bool:
@@ -287,7 +267,7 @@ def _must_back_up_alone(view: View) -> bool:
 
 
 def _backing_up(view: View) -> Mapping[str, Value]:
-    return {"reason": "backup", "lead_s": 0.0, "wedged_s": 0.0, **_backing_from_here(view)}
+    return {"reason": "backup", "lead_s": 0.0, "wedged_s": 0.0}
 
 
 def _backup_over_alone(view: View) -> bool:
@@ -295,7 +275,7 @@ def _backup_over_alone(view: View) -> bool:
     (or none): nobody to give the lead back to, so this robot heads for the goal itself."""
     if view.vars["reason"] != "backup" or view.int_var("prev") in view.peers:
         return False
-    return view.float_var("lead_s") >= _backup_due_s(view)
+    return view.float_var("lead_s") >= float(f.p(view, "backup_s"))
 
 
 def _resume_goal(view: View) -> Mapping[str, Value]:
@@ -425,8 +405,6 @@ def _take_lead(view: View) -> Mapping[str, Value]:
     }
     if view.vars["offer_reason"] == "return":
         assign.update(since_return_s=0.0, resigned=False)
-    if reason == "backup":
-        assign.update(_backing_from_here(view))
     return {**assign, "reason": reason}
 
 
@@ -494,10 +472,7 @@ def _implicit_took(view: View) -> Mapping[str, Value]:
     took: dict[str, Value] = {"term": term, "resigned": False, "prev": prev, "lapsed": False}
     if why == "return":  # the lead comes back to me after a backup
         took["since_return_s"] = 0.0
-    reason = LEAD_REASON.get(why, "goal")
-    if reason == "backup":
-        took.update(_backing_from_here(view))
-    return {**took, "reason": reason}
+    return {**took, "reason": LEAD_REASON.get(why, "goal")}
 
 
 def _peer_term(view: View) -> int:
@@ -665,9 +640,6 @@ def _variables() -> list[Variable]:
         Variable("heir", -1),  # whom this robot, leaving Lead, names to take over (implicit)
         Variable("heir_for", ""),  # and why: request, return or resign, as an offer says
         Variable("best_d", math.inf),
-        Variable("backups", 0),  # repeats of this robot's backup at one place (`_backup_due_s`)
-        Variable("backup_x", math.inf),  # where this robot's latest backup began
-        Variable("backup_y", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
         Variable("reason", "goal"),
