@@ -206,7 +206,9 @@ async def test_hung_and_killed_robots_are_reported_and_a_new_leader_takes_over(
         # Within the deadline of its last heartbeat, to the next tick (0.1 s of sim time).
         assert report.t_s - last_beat_s <= deadline_s + 0.1 + 1e-9, (robot, report.t_s)
 
-    # SIGKILL the leader: its token goes at once; every survivor must know within 2 s.
+    # The leader's lease lapsed while the hung robot no longer confirmed it; it leads again
+    # once every peer it hears has lost the hung robot too (`agent.engine`: a disputed loss).
+    await until(lambda: watcher.leader() is not None, 10, "a leader after the hang")
     leader = watcher.leader()
     assert leader is not None and leader.sender != hung
     os.kill(team.robots[leader.sender].pid, signal.SIGKILL)
