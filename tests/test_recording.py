@@ -3,6 +3,7 @@ streaming to one that is, merging per-process files, flushing on SIGTERM, and re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import socket
@@ -141,10 +142,13 @@ def test_view_without_a_display_warns_and_the_run_still_records(
     assert rrd.stat().st_size > 10_000
 
 
-def test_rerun_url_streams_to_a_listening_server(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def saving_server(saved: Path) -> Iterator[str]:
+    """A headless rerun server on a free port that saves what it receives to `saved`; its URL.
+    Ended (after a moment to write) on leaving."""
     binary = rerun_binary()
     assert binary is not None
-    port, saved = _free_port(), tmp_path / "streamed.rrd"
+    port = _free_port()
     server = subprocess.Popen(
         [str(binary), "--port", str(port), "--save", str(saved)],
         stdout=subprocess.DEVNULL,
@@ -152,14 +156,19 @@ def test_rerun_url_streams_to_a_listening_server(tmp_path: Path) -> None:
     )
     try:
         _wait_listening(port)
-        url = f"rerun+http://127.0.0.1:{port}/proxy"
-        out = CliRunner().invoke(app, ["run", str(COMM), "--rerun-url", url, "--json"])
-        assert out.exit_code == 0, out.output
-        assert "warning" not in out.stderr
-        time.sleep(0.5)
+        yield f"rerun+http://127.0.0.1:{port}/proxy"
+        time.sleep(0.5)  # the server writes what it got
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+def test_rerun_url_streams_to_a_listening_server(tmp_path: Path) -> None:
+    saved = tmp_path / "streamed.rrd"
+    with saving_server(saved) as url:
+        out = CliRunner().invoke(app, ["run", str(COMM), "--rerun-url", url, "--json"])
+        assert out.exit_code == 0, out.output
+        assert "warning" not in out.stderr
     with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
         warnings.simplefilter("ignore")
         _static, _rows, frames = read_entities(saved)

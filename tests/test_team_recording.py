@@ -23,10 +23,10 @@ from rerun.chunk import RrdReader
 
 from rolecast.recording.recorder import APPLICATION_ID
 from rolecast.recording.team import TeamRecording
-from rolecast.recording.tools import RecordingError, rerun_binary
+from rolecast.recording.tools import RecordingError
 from rolecast.team.compose import resolved
 from rolecast.team.launcher import Team, TeamOptions, run_team
-from tests.test_recording import _free_port, _wait_listening, read_entities
+from tests.test_recording import _free_port, read_entities, saving_server
 
 REPO = Path(__file__).resolve().parents[1]
 COMM = REPO / "scenarios" / "manipulation" / "comm-failure.toml"  # two robots
@@ -162,25 +162,12 @@ def test_a_team_streams_live_to_a_running_rerun_viewer_from_every_process(
 ) -> None:
     """`team up --rerun-url`: a real rerun server (headless, saving what it receives) gets the
     world's and each robot's half, as one recording."""
-    binary = rerun_binary()
-    assert binary is not None
-    port, saved = _free_port(), tmp_path / "live.rrd"
-    server = subprocess.Popen(
-        [str(binary), "--port", str(port), "--save", str(saved)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    saved = tmp_path / "live.rrd"
     said: list[str] = []
-    try:
-        _wait_listening(port)
-        url = f"rerun+http://127.0.0.1:{port}/proxy"
+    with saving_server(saved) as url:
         ids = [r.id for r in resolved(COMM, 1).robots]
         opts = TeamOptions(COMM, rtf=RTF, seed=1, timeout_s=60.0, rerun_url=url)
         summary = run_team(opts, ids, 600.0, said.append)
-        time.sleep(0.5)  # the server writes what it got
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
     assert summary["completed"], summary["end_reason"]
     assert not [s for s in said if "warning" in s], said
     with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
