@@ -252,6 +252,7 @@ class RoleEngine:
         self._lapsed_s = math.inf  # when the current lease lapse began (inf: lease valid)
         self._next_state_s = 0.0
         self._entered = False
+        self._injected: list[Event] = []  # injected since the last step
         self.counters: dict[str, int] = {"sent": 0, "unhandled": 0, "self_transitions": 0}
         self.sent_by_name: dict[str, int] = {}
 
@@ -282,8 +283,11 @@ class RoleEngine:
 
     def inject(self, event: Event) -> None:
         """Put a locally generated event (e.g. ``peer_lost`` from failure detection) in the
-        mailbox, as if it had been received; it is handled on the next step."""
-        self._mailbox.append(_Mail(event, self._last_s if self._last_s is not None else 0.0))
+        mailbox, as if it had been received; it is handled on the next step, and its time to
+        live runs from then: a robot that was stopped (SIGSTOP) and learns of a loss as it
+        wakes must not find the loss expired by its own clock's jump (team-mode chaos
+        ``--replay 7:44``: the lone survivor never took the lead)."""
+        self._injected.append(event)
 
     def forget_peer(self, robot: int, *, dead: bool = True) -> None:
         """Drop a peer's estimate: it died (its States still in flight are ignored until
@@ -336,6 +340,9 @@ class RoleEngine:
             for name in self._chain:
                 self._run_action(self.automaton.modes[name].on_entry, step)
         self._evolve(view.dt_s)
+        if self._injected:
+            self._mailbox.extend(_Mail(event, now_s) for event in self._injected)
+            self._injected.clear()
         # With nothing received, nothing pending and nothing in the mailbox, phases 2 and 3
         # have nothing to do: skipping them changes no output.
         if inbox or self._mailbox or self.reliable.pending_count():

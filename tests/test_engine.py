@@ -188,6 +188,23 @@ def test_unconsumed_messages_expire_as_unhandled_events() -> None:
     assert e.counters["unhandled"] == 1
 
 
+def test_an_injected_event_lives_from_the_step_that_first_sees_it() -> None:
+    """A robot stopped for a while (SIGSTOP) learns of a lost peer as it wakes, before its
+    first step: its clock then jumps past the event's time to live. Stamped with the last step,
+    the loss expired unseen and the lone survivor never took the lead (team chaos 7:44)."""
+    a = Automaton("wake", [Mode("A"), Mode("B", terminal=True)], [Edge("A", "B", A, receive="go")])
+    e = engine(a, mailbox_ttl_s=0.25)
+    e.step(0.0, None, ())
+    e.inject(event(2, "go"))
+    result = e.step(30.0, None, ())  # woke 30 s later
+    assert e.mode == "B" and [ev.kind for ev in result.events] == []
+    b = engine(a, mailbox_ttl_s=0.25)
+    b.step(0.0, None, ())
+    b.inject(event(2, "other"))
+    kinds = [[ev.kind for ev in b.step(30.0 + 0.1 * k, None, ()).events] for k in range(4)]
+    assert kinds == [[], [], [], ["unhandled"]]  # one not taken still expires, from then
+
+
 def test_self_transition_receives_and_sends_without_changing_mode() -> None:
     def echo(v: View) -> list[Outgoing]:
         assert v.msg is not None

@@ -209,6 +209,26 @@ def test_retired_object_is_released_unseen_and_passable() -> None:
     assert sim.grasps() == {} and robot_state(sim, 1).pose[0] > 3.0
 
 
+def test_a_retired_robot_lets_go_stops_and_takes_no_command_again() -> None:
+    """The world's own stop command for a robot whose process went away, and any command of it
+    still in flight, carry its old grasp: acted on after the retirement, they grasped the box
+    again, a dead body holding it in place (team-mode chaos ``--replay 7:48``)."""
+    obj = {"id": 2, "shape": "disc", "radius_m": 0.3, "mass_kg": 5.0, "k": 1}
+    obj["pose"] = [2.5, 2.0, 0.0]
+    sim = WorldSim(make_scenario([robot(1, 2.0, 2.0)], objects=[obj]), seed=1)
+    sim.step({1: cmd(1, u=(0.3, 0.0, 0.0), grasp=2)})
+    for _ in range(50):
+        sim.step()
+    assert sim.grasps() == {1: 2} and robot_state(sim, 1).vel[0] > 0.2
+    sim.retire_robot(1)
+    sim.step({1: cmd(1, u=(0.3, 0.0, 0.0), grasp=2)})
+    for _ in range(200):
+        sim.step()
+    assert sim.grasps() == {}
+    assert [e.name for e in sim.event_log] == ["grasped", "released"]
+    assert robot_state(sim, 1).vel == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
+
+
 def test_bench_world_prints_its_figures_as_json() -> None:
     import json
 

@@ -124,6 +124,7 @@ class WorldSim:
         self._current: list[SetPoint] = [STOP] * n
         self._ramping: dict[int, None] = {}  # robots whose set point is still ramping
         self._dropped = [NO_OBJECT] * n  # object whose grasp broke, until re-armed
+        self._retired: set[int] = set()  # dead robots: they take no command
         self._pending: list[list[str]] = [[] for _ in range(n)]
         self._pending_any = False
         self._obs_seq = 0
@@ -202,6 +203,8 @@ class WorldSim:
         i = self._robot_index.get(rid)
         if i is None:
             self.commands_rejected += 1
+            return
+        if i in self._retired:  # a command still in flight from a dead robot moves nothing
             return
         target = limit_command(command.u, self._limits[i])
         if target != self._target[i]:
@@ -341,12 +344,17 @@ class WorldSim:
         return {self.robot_ids[i]: self.object_ids[g.obj] for i, g in self._physics.grips.items()}
 
     def retire_robot(self, robot_id: int) -> None:
-        """Take a dead robot's body out of play: it lets go of what it holds and no longer
+        """Take a dead robot's body out of play: it lets go of what it holds, stops, and no longer
         collides (a body left in front of an object would pin it for good); it stays where it
-        stopped, still on the others' sensors."""
+        stopped, still on the others' sensors. Commands for it are ignored from then on: one
+        still in flight, or the world's own stop command, would grasp the object again."""
         i = self._robot_index[robot_id]
         held = self._physics.grips.get(i)
         self._physics.retire_robot(i)
+        self._retired.add(i)  # its motors ramp down to a stop, as on a zero command
+        if self._target[i] != STOP:
+            self._target[i] = STOP
+            self._ramping[i] = None
         if held is not None:
             self._event(i, EVENT_RELEASED, held.obj)
 
