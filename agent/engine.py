@@ -10,7 +10,8 @@ Theory of operation
    go to the reliable layer; ``Event``s pass the reliable layer (acks are sent back, duplicates
    dropped) into the mailbox. Events no edge consumes within ``mailbox_ttl_s`` are dropped and
    reported as ``unhandled`` events, so a message that arrives a little before the mode that
-   wants it is not lost;
+   wants it is not lost (one that an edge barred by the lease receives waits for the bar to
+   lift instead);
 3. *self-transitions that receive*: each mailbox event is offered to the self-transitions of
    the active modes that receive its name (outer modes first, then by priority);
 4. *one discrete transition*: the enabled edge of highest priority, outer modes before inner;
@@ -103,6 +104,9 @@ class StepResult:
     outbox: tuple[PeerMessage, ...]
     transitions: tuple[Transition, ...] = ()
     events: tuple[EngineEvent, ...] = ()
+
+
+HELD_MAX = 64  # events held past their time to live while the lease bars their edge
 
 
 @dataclass(slots=True)
@@ -420,11 +424,28 @@ class RoleEngine:
 
     def _expire_mail(self, now_s: float, step: _Step) -> None:
         horizon = now_s - self.mailbox_ttl_s
-        while self._mailbox and self._mailbox[0].arrived_s < horizon:
-            old = self._mailbox.pop(0)
+        if not self._mailbox or self._mailbox[0].arrived_s >= horizon:
+            return
+        held = self._held_names()
+        kept: list[_Mail] = []
+        for mail in self._mailbox:
+            if mail.arrived_s >= horizon or (mail.event.name in held and len(kept) < HELD_MAX):
+                kept.append(mail)
+                continue
             self.counters["unhandled"] += 1
-            detail = f"{old.event.name} from {old.event.sender} in {self._leaf}"
+            detail = f"{mail.event.name} from {mail.event.sender} in {self._leaf}"
             step.events.append(EngineEvent(now_s, self.robot, "unhandled", detail))
+        self._mailbox = kept
+
+    def _held_names(self) -> frozenset[str]:
+        """The events an edge of this mode receives that the lease bars: they wait for the bar
+        to lift rather than expire (a confirm that arrives while a loss is disputed is still
+        the answer once it is settled; dropped, the robot waited in Accept for good: team
+        chaos ``--replay 7:27``). The task's own guards judge it when it is taken."""
+        barred = self._barred
+        if not barred:
+            return frozenset()
+        return frozenset(e.receive for e in self._plan.edges if e.receive and id(e) in barred)
 
     # -- leases ----------------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ from agent.automaton import Automaton, Edge, EdgeKind, Mode, View
 from agent.automaton.model import lease_lapsed
 from agent.engine import RoleEngine
 from wire.codec import DecodeError, decode, encode
-from wire.messages import MessageError, State
+from wire.messages import Event, MessageError, State
 
 R = EdgeKind.REALLOCATION
 LEASE_S = 0.5
@@ -129,3 +129,31 @@ def test_no_edge_enters_an_exclusive_mode_while_a_peer_still_hears_a_robot_it_lo
     assert e.mode == "Follow"
     out = e.step(0.9, None, [third(9, 0.9, 0.1)])  # robot 3 has not heard robot 2 since 0.1
     assert deadline_s <= 0.9 - 0.1 and e.mode == "Lead", out.transitions
+
+
+def test_an_event_whose_edge_the_lease_bars_waits_for_the_bar_to_lift() -> None:
+    """Patrol's Accept takes Scout on the confirm; a confirm that arrived while a loss was
+    disputed expired in the mailbox and the robot waited in Accept for good (team-mode chaos
+    `--replay 7:27`). Held while its edge is barred, it is taken once the bar lifts; an event
+    no barred edge wants still expires."""
+    modes = [Mode("Accept"), Mode("Scout", exclusive=True, terminal=True)]
+    edges = [Edge("Accept", "Scout", R, priority=1, receive="confirm", name="confirmed")]
+    a = Automaton("held", modes, edges)
+
+    def third(seq: int, t_s: float, heard_2_s: float) -> State:
+        return State(3, seq, t_s, "Escort", heard=((1, t_s), (2, heard_2_s)))
+
+    e = RoleEngine(a, 1, (1, 2, 3), initial="Accept", lease_s=LEASE_S, mailbox_ttl_s=0.25)
+    e.forget_peer(2, dead=False)  # robot 1 lost robot 2; robot 3 still hears it
+    e.step(0.0, None, [third(1, 0.0, 0.0)])
+    confirm_ = Event(3, 1, 0.1, 1, "confirm")
+    other = Event(3, 2, 0.1, 1, "other")
+    kinds: list[str] = []
+    for k in range(1, 8):  # robot 3 goes on hearing robot 2: the loss stays disputed
+        t_s = 0.1 * k
+        inbox = [third(k + 1, t_s, t_s), *([confirm_, other] if k == 1 else [])]
+        kinds += [ev.kind for ev in e.step(t_s, None, inbox).events]
+        assert e.mode == "Accept", t_s
+    assert kinds == ["unhandled"] and e.counters["unhandled"] == 1  # "other" only
+    out = e.step(0.8, None, [State(2, 1, 0.8, "Follow", heard=((1, 0.7),))])  # the cut heals
+    assert e.mode == "Scout" and [t.reason for t in out.transitions] == ["confirmed"]
