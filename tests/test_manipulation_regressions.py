@@ -159,6 +159,7 @@ CHAOS = {
     (4, 2700): "a front follower caught on an obstacle the leader could not sense: dragged off",
     (4, 3774): "a rear follower pinned at an obstacle while the leader pulled the box away",
     (4, 8238): "a follower held back at an obstacle while the leader pulled: its grasp broke",
+    (6, 1200): "a loss while the first leader was still Docked: its lowest follower led beside it",
 }
 
 

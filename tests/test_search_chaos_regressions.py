@@ -154,3 +154,23 @@ def test_a_leader_whose_reclaim_a_partition_held_back_is_learnt_from_its_offer()
     assert any(t.robot == 3 and t.reason == "hear_offer" and t.t_s > heal_s for t in trace)
     joined = [t_s for t_s, r, (mode, obj, lead) in roles if r == 2 and (obj, lead) == (1, 1)]
     assert [t_s for t_s in joined if t_s > heal_s]  # it joined robot 1 once back
+
+
+def test_an_object_whose_leader_was_lost_is_granted_again_once_its_team_let_go() -> None:
+    """6:979: robot 3, carrying object 0 (k = 2) with robot 8, is killed while robot 8 is
+    paused (not long enough to be lost). The arbiter granted object 0 to robot 4 at once, which
+    hired robot 2: with robot 8 still committed (its lease ran until its first step), three
+    robots on it. The object of a lost leader is now granted again only once a stopped member's
+    lease has ended and running members have learnt of the loss (`claims.quiet`)."""
+    wr, pause = _replay(6, 979)
+    assert pause is not None and pause[0] == 8
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    killed_s = 22.95
+    granted = [
+        t.t_s for t in wr.bench.trace.transitions if t.reason == "granted" and t.t_s > killed_s
+    ]
+    roles = _log(wr).roles
+    dropped_s = min(t_s for t_s, r, (_, obj, _) in roles if r == 8 and t_s > killed_s)
+    on_0 = [t_s for t_s, r, (mode, obj, _) in roles if obj == 0 and r != 8 and t_s > killed_s]
+    assert on_0 and min(on_0) >= dropped_s  # nobody took object 0 up before robot 8 let go
+    assert granted

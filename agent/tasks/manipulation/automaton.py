@@ -484,6 +484,11 @@ def _keep_heading(view: View) -> Effect:
     return Effect({"heading_ref": f.obs_of(view).pose[2]})
 
 
+def _settled(view: View) -> Effect:
+    """Follow's exit: an election still due is void (this robot leads, or waits on an offer)."""
+    return Effect({"elect_due": False})
+
+
 def _restart(name: str) -> Action:
     """An entry action that restarts timer `name`."""
 
@@ -506,6 +511,7 @@ def build() -> Automaton:
         Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
              rates={"wedged_s": f.wedge_rate}, doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, arm.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
+             on_exit=_settled,
              rates={"stall_s": f.stall_rate},
              doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback"),
         Mode(ACCEPT, arm.follow_flow, parent=TRANSPORT,
@@ -647,6 +653,7 @@ def _variables() -> list[Variable]:
         Variable("resigned", False),
         Variable("saw_lead", False),
         Variable("lapsed", False),  # this robot's lease lapsed while it led (failover)
+        Variable("elect_due", False),  # a loss found the lead gone, nobody elected yet
         Variable("resigned_at_s", 0.0),
         Variable("heading_ref", 0.0),  # a holonomic robot's heading as it began to carry
         timer("lead_s"),

@@ -10,7 +10,11 @@ to it, and nothing else changes in the task:
   robot in Wait may still confirm its offer, so it still holds the lead). A follower (or a
   robot in Accept) that learns of a loss while the lead is gone takes Lead if it has the
   lowest id among the survivors it knows (itself and the peers whose state it still holds),
-  with a term above every term it has seen; the others keep (or go back to) Follow.
+  with a term above every term it has seen; the others keep (or go back to) Follow. While a
+  surviving peer is still Docked (a first leader may yet come of it, `lead_pending`), a loss
+  elects nobody at once; the election is then due (``elect_due``) and takes place as soon as
+  nobody is pending and still nobody holds the lead (``leader_lost_later``; a leader heard
+  meanwhile voids it, ``election_settled``), as it does when the lease barred it on arrival.
 * A leader in Wait counts a loss as a pass: with nobody left to answer it returns to Lead.
   It confirmed nobody (a confirm is sent only when leaving Wait for Follow), so it is still
   the only holder, and any accept that arrives later is declined as before. With implicit
@@ -78,19 +82,58 @@ def lowest_survivor(view: View) -> bool:
 
 
 def _handing_over(view: View) -> bool:
-    """This robot gave the lead to a named heir that is not the lost robot and has not yet
-    been heard to lead: the heir is taking over (implicitly, by the arm), not the lead gone."""
+    """This robot gave the lead to a named heir that is not the lost robot (outside a loss:
+    that is still heard) and has not yet been heard to lead: the heir is taking over
+    (implicitly, by the arm), not the lead gone."""
     heir = view.int_var("heir")
     resigned, seen = bool(view.vars["resigned"]), bool(view.vars["saw_lead"])
-    return resigned and not seen and heir >= 0 and heir != _lost(view) and heir != view.robot
+    if not resigned or seen or heir < 0 or heir == view.robot:
+        return False
+    return heir != _lost(view) if view.msg is not None else heir in view.peers
+
+
+def lead_pending(view: View) -> bool:
+    """A surviving peer is still Docked: it may yet take the lead as first leader (it has not
+    counted every teammate docked). A loss then elects nobody until it has decided: the
+    followers of a first leader still Docked saw the lead gone, and the lowest of them led
+    beside it (`--replay 6:1200`)."""
+    return any(s.role == DOCKED for s in view.peers.values())
 
 
 def _elect_me(view: View) -> bool:
-    return lead_gone(view) and lowest_survivor(view) and not _handing_over(view)
+    return (
+        lead_gone(view)
+        and lowest_survivor(view)
+        and not _handing_over(view)
+        and not lead_pending(view)
+    )
 
 
 def _elect_other(view: View) -> bool:
     return lead_gone(view) and not lowest_survivor(view)
+
+
+def _note_due(view: View) -> Mapping[str, Value]:
+    """A loss this robot does not act on now: with the lead gone, the election is due (it
+    takes place once nobody is pending, see `_elect_due`)."""
+    return {"elect_due": lead_gone(view)}
+
+
+def _elect_due(view: View) -> bool:
+    """A loss found the lead gone and elected nobody (a first leader was pending, or the
+    lease barred the entry); still nobody holds the lead, and this robot is the one to take it.
+    A loss is one event: acted on only when it arrives, the team stayed leaderless for good
+    once the pending first leader became a follower."""
+    return bool(view.vars["elect_due"]) and _elect_me(view)
+
+
+def _due_settled(view: View) -> bool:
+    """Someone holds the lead again: an election still due is void."""
+    return bool(view.vars["elect_due"]) and not lead_gone(view)
+
+
+def _settle(view: View) -> Mapping[str, Value]:
+    return {"elect_due": False}
 
 
 def _lead_in_place(view: View) -> bool:
@@ -104,7 +147,8 @@ def _not_elect_me(view: View) -> bool:
 def _new_term(view: View) -> Mapping[str, Value]:
     seen = max((s.term for s in view.peers.values()), default=0)
     term = max(view.int_var("term"), view.int_var("offered"), seen) + 1
-    return {"term": term, "reason": "goal", "prev": -1, "resigned": False, "lapsed": False}
+    return {"term": term, "reason": "goal", "prev": -1, "resigned": False, "lapsed": False,
+            "elect_due": False}  # fmt: skip
 
 
 def _outranked(view: View) -> bool:
@@ -175,8 +219,12 @@ def edges() -> list[Edge]:
              name="lost_while_docked"),
         Edge(FOLLOW, LEAD, R, priority=4, guard=_elect_me, receive=lost, reset=_new_term,
              name="leader_lost"),
-        Edge(FOLLOW, FOLLOW, S, priority=15, guard=_not_elect_me, receive=lost,
+        Edge(FOLLOW, FOLLOW, S, priority=15, guard=_not_elect_me, receive=lost, reset=_note_due,
              name="peer_lost_follow"),
+        Edge(FOLLOW, LEAD, R, priority=-1, guard=_elect_due, reset=_new_term,
+             name="leader_lost_later"),
+        Edge(FOLLOW, FOLLOW, S, priority=-2, guard=_due_settled, reset=_settle,
+             name="election_settled"),
         Edge(ACCEPT, LEAD, R, priority=5, guard=_elect_me, receive=lost, reset=_new_term,
              name="leader_lost_accept"),
         Edge(ACCEPT, FOLLOW, R, priority=4, guard=_elect_other, receive=lost, name="offer_lost"),

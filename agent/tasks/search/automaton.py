@@ -89,7 +89,10 @@ roles react:
   answered by claiming again. So two leaders are never granted one object as long as
   ``handover_s`` outlasts the spread of the survivors' detection times (about the heartbeat
   deadline) plus a few retransmissions; a claim a robot would have to send itself waits in
-  Claim until the grace is over (``lead_here``, ``join_here``).
+  Claim until the grace is over (``lead_here``, ``join_here``). The object of a lost leader
+  is granted again only ``lease_s + handover_s`` after its arbiter learnt of the loss
+  (`claims.quiet`): its members let go when they learn of it, a stopped one when its lease
+  ends.
 
 *A limited radio* (a robot type's ``comm_range_m``): a fixed arbiter may be out of reach, so
 every robot is its own arbiter and a claim is a broadcast to the robots near the object: the
@@ -487,7 +490,7 @@ def _variables() -> list[Variable]:
     counts = ["ok", "missing", "claim_k", "claim_term", "lead_term", "prev_term", "go_term"]
     counts += ["detour", "detours", "pauses"]
     tables = ["committed", "attached", "bids", "hired", "rejected", "claims", "ignore"]
-    tables += ["lost", "deferred", "answers", "epochs", "rejoining", "awaiting"]
+    tables += ["lost", "deferred", "answers", "epochs", "rejoining", "awaiting", "quiet"]
     times = ["offer_t", "bid_due", "vol_t", "claim_t", "grace_until", "back_t"]
     return [
         Variable("role", EXPLORE),

@@ -114,12 +114,26 @@ def arbiter_among(
 
 
 def in_grace(view: View, obj: int) -> bool:
-    """This robot took over arbitration less than handover_s ago and `obj` is not one of its
-    own (``team[obj % n]``): it records re-registrations of `obj` but grants no new claim."""
+    """This robot may not grant `obj` yet: it took over arbitration less than handover_s ago
+    and `obj` is not one of its own (``team[obj % n]``; it records re-registrations of `obj`
+    but grants no new claim), or `obj`'s leader was lost lately (`quiet`)."""
+    if quiet(view, obj):
+        return True
     if view.now_s >= view.float_var("grace_until"):
         return False
     team = cfg(view).team
     return team[obj % len(team)] != view.robot
+
+
+def quiet(view: View, obj: int) -> bool:
+    """`obj`'s leader was lost less than lease_s + handover_s ago (as this robot learnt it):
+    its team may still be on it. A member that was stopped holds its commitment until its own
+    lease ends (it is not lost, so nobody released it), and one that runs lets go when it
+    learns of the loss, within the detectors' spread; granted at once, the object had more
+    robots than it needs (chaos ``--replay 6:979 --family search``: a carrier paused as its
+    leader was killed)."""
+    row = row_of(view.tuple_var("quiet"), obj, 2)
+    return row is not None and view.now_s < row[1]
 
 
 def is_lost(view: View, robot: int) -> bool:
@@ -805,9 +819,14 @@ def lose(view: View, p: int) -> Assign:
     c = cfg(view)
     claims = view.tuple_var("claims")
     kept: list[float] = []
+    until = view.now_s + c.lease_s + c.handover_s
+    hushed = tuple(x for x in view.tuple_var("quiet"))
     for i in range(0, len(claims), 3):
         if int(claims[i + 1]) != p:
             kept.extend(claims[i : i + 3])
+        else:  # the lost leader's object: granted again once its team has let go
+            hushed = (*without(hushed, int(claims[i]), 2), claims[i], until)
+    hushed = _unexpired(hushed, view.now_s)
     awaiting = tuple(x for x in view.tuple_var("awaiting") if int(x) != p)
     assign: Assign = {
         "lost": now_lost,
@@ -817,6 +836,7 @@ def lose(view: View, p: int) -> Assign:
         "out": is_out(view) and bool(awaiting),
         "deferred": _without_claimer(view.tuple_var("deferred"), None, p),
         "bids": without(view.tuple_var("bids"), p, 2),
+        "quiet": hushed,
     }
     if newly and _successor(c.team, now_lost, p, now_epochs) == view.robot:
         assign["grace_until"] = view.now_s + c.handover_s
@@ -837,6 +857,15 @@ def lose(view: View, p: int) -> Assign:
         kept = [*without(tuple(kept), obj, 3), *row]
     assign["claims"] = tuple(kept)
     return assign
+
+
+def _unexpired(rows: tuple[float, ...], now_s: float) -> tuple[float, ...]:
+    """The (object, until) rows of `quiet` still running."""
+    out: list[float] = []
+    for i in range(0, len(rows), 2):
+        if rows[i + 1] > now_s:
+            out.extend(rows[i : i + 2])
+    return tuple(out)
 
 
 def send_lost(view: View) -> list[Outgoing]:
