@@ -1,11 +1,18 @@
 # One image for every team-mode process: `rolecast router | world | robot`.
-# Build: docker build -t rolecast .   (add --build-arg EXTRAS=record for the rerun viewer)
-FROM python:3.11-slim
+#   docker build -t rolecast .                       (the runtime: no plotting, no recording)
+#   docker build --build-arg EXTRAS=record -t rolecast-viewer .      (rerun, for the viewer)
+#   docker build --build-arg BASE=rolecast-base:bookworm -t rolecast .
+# BASE is any image with Python 3.11 and its venv module: python:3.11-slim from Docker Hub, or,
+# with no registry at hand, the Debian image scripts/docker-base.sh builds from Debian's
+# packages. `rolecast compose SCENARIO` writes a compose file that builds it once.
+ARG BASE=python:3.11-slim
+FROM ${BASE}
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PATH=/opt/venv/bin:$PATH
 
 WORKDIR /app
 COPY pyproject.toml README.md ./
@@ -18,7 +25,12 @@ COPY rolecast ./rolecast
 
 # EXTRAS names optional dependencies of the package, e.g. "record" (rerun-sdk) for the viewer.
 ARG EXTRAS=""
-RUN if [ -n "$EXTRAS" ]; then pip install ".[$EXTRAS]"; else pip install .; fi
+RUN python3 -m venv /opt/venv \
+    && if [ -f /etc/ssl/certs/ca-certificates.crt ]; then \
+         export PIP_CERT=/etc/ssl/certs/ca-certificates.crt; fi \
+    && if [ -n "$EXTRAS" ]; then pip install ".[$EXTRAS]"; else pip install .; fi \
+    && find /opt/venv -name '__pycache__' -prune -exec rm -rf {} + \
+    && rm -rf /opt/venv/lib/python3*/site-packages/pip /root/.cache
 
 # Processes talk over Zenoh; a router listens on 7447, the rerun web viewer on 9090.
 EXPOSE 7447

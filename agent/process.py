@@ -68,6 +68,7 @@ import itertools
 import logging
 import math
 import time
+import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
@@ -81,7 +82,17 @@ from netem.heard import HeardReach
 from netem.link import LinkCounters
 from netem.net import Netem
 from wire.body import Observation
-from wire.bus import Bus, Handler, Subscription, alive_key, cmd_key, event_key, obs_key, state_key
+from wire.bus import (
+    Bus,
+    Handler,
+    Subscription,
+    alive_key,
+    cmd_key,
+    event_key,
+    instance_key,
+    obs_key,
+    state_key,
+)
 from wire.guard import SPOOFED
 from wire.messages import STR_LEN_MAX, Event, PeerMessage, Scalar, State
 from wire.team import (
@@ -115,6 +126,8 @@ KEPT_MAX = 20_000  # reports kept for resending (a few MB at most)
 PROBE_KEY = "tx_wall_s"  # stamped into State data when probing latency
 HEARTBEAT_PERIOD_S = 0.25  # sim s, for tasks whose engine broadcasts no states
 STALL_WALL_S = 0.5  # wall time between two observations after which the robot was stalled
+UNIQUE_WALL_S = 0.5  # wall time to hear of another process with this id before joining
+EXIT_DUPLICATE = 2
 CATCH_UP_WALL_S = 0.2  # then this long taking in the backlog before the next step
 
 
@@ -311,6 +324,8 @@ class RobotProcess:
         self._last_obs_wall_s: float | None = None
         self._obs_interval_wall_s = 0.0  # smoothed wall time between observations
         self._started = asyncio.Event()
+        # Ordered by start time: of two processes with one id, the later one gives way.
+        self._instance = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"
         self._cpu0_s = self._wall0_s = 0.0
         self._done = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -322,7 +337,7 @@ class RobotProcess:
         self._loop = asyncio.get_running_loop()
         self._subscribe()
         try:
-            await asyncio.wait_for(self._started.wait(), self.cfg.start_timeout_wall_s)
+            await asyncio.wait_for(self._started_or_done(), self.cfg.start_timeout_wall_s)
         except TimeoutError:
             if not self._done.is_set():
                 log.error(
@@ -335,6 +350,15 @@ class RobotProcess:
         await self._done.wait()
         self._close_subscriptions()
         return self.exit_code
+
+    async def _started_or_done(self) -> None:
+        started = asyncio.ensure_future(self._started.wait())
+        done = asyncio.ensure_future(self._done.wait())
+        try:
+            await asyncio.wait((started, done), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            started.cancel()
+            done.cancel()
 
     def stop(self, code: int = 0) -> None:
         """End the run (from a signal handler, say); idempotent."""
@@ -351,9 +375,32 @@ class RobotProcess:
             self.bus.subscribe(obs_key(team, me), self._on_obs),
             self.bus.subscribe(result_key(team), self._on_result),
             self.bus.watch_alive(alive_key(team, "*"), self._on_alive),
+            self.bus.watch_alive(instance_key(team, me, "*"), self._on_instance),
+            self.bus.declare_alive(instance_key(team, me, self._instance)),
         ]
-        # Declared after the subscriptions, so a peer that sees it can already reach them.
-        self._subs.append(self.bus.declare_alive(alive_key(team, me)))
+        if self._loop is None:  # stepped by hand (tests): no wait for a duplicate
+            self._join()
+        else:
+            self._loop.call_later(UNIQUE_WALL_S, self._join)
+
+    def _join(self) -> None:
+        """Declare this robot alive: after the subscriptions, so a peer that sees it can already
+        reach them, and once another process running this robot would have been heard of."""
+        if not self._done.is_set():
+            self._subs.append(self.bus.declare_alive(alive_key(self.cfg.team, self.cfg.robot)))
+
+    def _on_instance(self, key: str, alive: bool) -> None:
+        """Another process runs this robot: the one started later gives way (exit 2)."""
+        other = key.rsplit("/", 1)[-1]
+        if alive and other < self._instance and not self._done.is_set():
+            log.error(
+                "robot %d: another process already runs robot %d in team %s "
+                "(ids must be unique); this one stops",
+                self.cfg.robot,
+                self.cfg.robot,
+                self.cfg.team,
+            )
+            self.stop(EXIT_DUPLICATE)
 
     def _close_subscriptions(self) -> None:
         for sub in reversed(self._subs):

@@ -368,14 +368,42 @@ def test_docker_compose_file_is_valid_for_compose_1_29() -> None:
     assert {"router", "world", "robot1", "robot2"} <= services, services
 
 
+def test_the_compose_file_is_what_rolecast_compose_writes_and_any_team_gets_one(
+    tmp_path: Path,
+) -> None:
+    """docker-compose.yml is `rolecast compose` of the default scenario (kept in step), and a
+    scenario of four robots from outside the project gets four robot services, its directory
+    mounted; the image is built by one service only."""
+    made = rolecast("compose", str(COMM.relative_to(REPO)), cwd=REPO)
+    assert made.returncode == 0, made.stderr
+    assert made.stdout == (REPO / "docker-compose.yml").read_text(), "rolecast compose > it"
+    four = tmp_path / "four.toml"
+    four.write_text((REPO / "scenarios/manipulation/leadership-request.toml").read_text())
+    out = tmp_path / "team.yml"
+    made = rolecast("compose", str(four), "--out", str(out))
+    assert made.returncode == 0 and "robots 1, 2, 3, 4" in made.stdout, made.stderr
+    argv = ["docker-compose", "-f", str(out), "config"]
+    config = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert config.returncode == 0, config.stderr
+    services = set(
+        subprocess.run([*argv, "--services"], capture_output=True, text=True).stdout.split()
+    )
+    assert {"router", "world", "robot1", "robot2", "robot3", "robot4"} <= services
+    assert config.stdout.count("build:") == 2  # the router builds the image; the viewer its own
+    assert f"{tmp_path}:/scenario:ro" in config.stdout and "/scenario/four.toml" in config.stdout
+
+
 # -- errors a user can cause -------------------------------------------------------------------
 
 
-def rolecast(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+def rolecast(
+    *args: str, env: dict[str, str] | None = None, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
     argv = [sys.executable, "-m", "rolecast.cli", *args]
     return subprocess.run(
-        argv, capture_output=True, text=True, timeout=60, env={**os.environ, **(env or {})}
-    )
+        argv, capture_output=True, text=True, timeout=60, env={**os.environ, **(env or {})},
+        cwd=cwd,
+    )  # fmt: skip
 
 
 def test_user_errors_are_one_line_and_a_nonzero_exit(tmp_path: Path) -> None:

@@ -177,7 +177,7 @@ def access_control(
         name = robot_member(robot)
         rules.append(_rule(f"{name}-put", ["put"], "ingress",
                            [f"{root}/robot/{robot}/**", f"{root}/world/cmd/{robot}"]))  # fmt: skip
-        tokens = [f"{root}/alive/{robot}", f"{root}/ready/{robot}"]
+        tokens = [f"{root}/alive/{robot}", f"{root}/alive/{robot}/*", f"{root}/ready/{robot}"]
         rules.append(_rule(f"{name}-token", ["liveliness_token"], "ingress", tokens))
         policies.append(
             {"rules": ["read", "egress", f"{name}-put", f"{name}-token"], "subjects": [name]}

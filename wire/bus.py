@@ -8,6 +8,7 @@ Key expressions (``<team>`` comes from the scenario, so several teams can share 
     rc/<team>/world/cmd/<id>      Command from robot <id>
     rc/<team>/world/scene         scene snapshots for recorders and viewers
     rc/<team>/alive/<id>          liveliness token of robot <id>
+    rc/<team>/alive/<id>/<inst>   liveliness token of one process running robot <id>
 
 A robot subscribes to ``rc/<team>/robot/*/state`` and ``rc/<team>/robot/*/event`` and keeps the
 events addressed to it or broadcast. Wildcards follow Zenoh: ``*`` matches one chunk, ``**`` any
@@ -49,6 +50,11 @@ def cmd_key(team: str, robot: int | str) -> str:
 def scene_key(team: str) -> str:
     """Key of the world's scene snapshots."""
     return f"rc/{team}/world/scene"
+
+
+def instance_key(team: str, robot: int | str, instance: str) -> str:
+    """Key of the token one process running robot `robot` declares (``*``: every such)."""
+    return f"{alive_key(team, robot)}/{instance}"
 
 
 def alive_key(team: str, robot: int | str) -> str:

@@ -42,4 +42,10 @@ snapshot.register(app)
 
 def main() -> None:
     """Entry point of the `rolecast` console script."""
-    app()
+    from rolecast.extras import MissingExtra
+
+    try:
+        app()
+    except MissingExtra as exc:  # an extra the command needs is not installed: one line
+        typer.echo(f"error: {exc}", err=True)
+        raise SystemExit(2) from None

@@ -53,6 +53,7 @@ KEYS_HELP = (
     "every link, and the team's access rules; tcp/ endpoints are taken as tls/."
 )
 KEYS_ENV = "ROLECAST_KEYS"
+RERUN_URL_ENV = "ROLECAST_RERUN_URL"
 AUTH_ENV = "ROLECAST_AUTH"
 AUTH_HELP = (
     "With --keys: tls (certificates, encrypted links) or password (Zenoh's user and password: "
@@ -73,6 +74,7 @@ def register(root: typer.Typer) -> None:
     root.command("robot")(robot)
     root.command("world")(world)
     root.command("router")(router)
+    root.command("compose")(compose)
     root.add_typer(app, name="team")
 
 
@@ -172,7 +174,7 @@ def robot(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress, not only faults."),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
-    rerun_url: str | None = typer.Option(None, help=RERUN_URL_HELP),
+    rerun_url: str | None = typer.Option(None, envvar=RERUN_URL_ENV, help=RERUN_URL_HELP),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
     keys: Path | None = keys_option(),
     auth: str = auth_option(),
@@ -226,7 +228,7 @@ def world(
     ),
     record: Path | None = typer.Option(None, help=RECORD_HELP),
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
-    rerun_url: str | None = typer.Option(None, help=RERUN_URL_HELP),
+    rerun_url: str | None = typer.Option(None, envvar=RERUN_URL_ENV, help=RERUN_URL_HELP),
     keys: Path | None = keys_option(),
     auth: str = auth_option(),
 ) -> None:
@@ -258,6 +260,62 @@ def world(
         _print(result, as_json)
     if _failed(result):
         raise typer.Exit(EXIT_FAILED)
+
+
+def compose(
+    scenario: Path = typer.Argument(..., help="The scenario file."),
+    out: Path | None = typer.Option(
+        None, help="Write the compose file here (default: print it; with --up, a temporary file)."
+    ),
+    up: bool = typer.Option(False, "--up", help="Build, run the team to its end, take it down."),
+    seed: int = typer.Option(1, help="With --up: the run's root seed."),
+    loss: float = typer.Option(0.0, callback=number("--loss", 0, 1), help=LOSS_HELP),
+    kinds: str = typer.Option(
+        LOSS_KINDS_DEFAULT, "--loss-kinds", callback=check_loss_kinds, help=LOSS_KINDS_HELP
+    ),
+    rtf: float = typer.Option(1.0, callback=number("--rtf", 0.01), help=RTF_HELP),
+    base: str | None = typer.Option(
+        None, help="With --up: build on this local base image (scripts/docker-base.sh)."
+    ),
+    project: str | None = typer.Option(None, help="With --up: the compose project name."),
+) -> None:
+    """Write the docker compose file of a scenario's team (a router, the world, one service
+    per robot); with --up, run it: the world's summary comes last, its exit code is the run's."""
+    import tempfile
+
+    from rolecast.team import compose as team_compose
+    from rolecast.team.compose_file import compose_text
+    from rolecast.team.compose_run import ComposeError
+    from rolecast.team.compose_run import up as compose_up
+
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "Dockerfile").is_file():
+        fail("compose needs the project's source tree (its Dockerfile); none next to it", 2)
+    ids = guard(lambda: team_compose.team_ids(scenario, seed))
+    where = out.resolve().parent if out is not None else root
+    context = os.path.relpath(root, where) if out is not None or not up else str(root)
+    made = shlex.join(["rolecast", "compose", str(scenario)])
+    text = compose_text(scenario, ids, root, context=context, command=made)
+    if not up:
+        if out is None:
+            typer.echo(text, nl=False)
+        else:
+            out.write_text(text, encoding="utf-8")
+            typer.echo(f"compose: wrote {out} (robots {', '.join(map(str, ids))})")
+        return
+    env = {"SEED": str(seed), "LOSS": str(loss), "LOSS_KINDS": kinds, "RTF": str(rtf)}
+    env.update({"BASE": base} if base else {})
+    with tempfile.TemporaryDirectory(prefix="rolecast-compose-") as tmp:
+        path = out if out is not None else Path(tmp) / "docker-compose.yml"
+        if out is None:
+            text = compose_text(scenario, ids, root, context=str(root), command=made)
+        path.write_text(text, encoding="utf-8")
+        name = project or f"rolecast{os.getpid()}"
+        try:
+            code = compose_up(path, name, env, lambda line: typer.echo(line, err=True))
+        except ComposeError as exc:
+            fail(str(exc), 1)
+    raise typer.Exit(code)
 
 
 def router(

@@ -11,6 +11,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from rolecast.extras import MissingExtra
 from rolecast.recording.scene import ROLE_COLORS
 
 # Two-sided 95% Student t quantiles for small degrees of freedom; 1.96 beyond.
@@ -49,7 +50,12 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float]:
 
 
 def _pyplot() -> Any:  # matplotlib.pyplot, imported only when a figure is drawn
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        raise MissingExtra(
+            "figures need matplotlib: pip install 'rolecast[plot]' (scripts/setup.sh does)"
+        ) from None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
