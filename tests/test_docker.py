@@ -85,11 +85,10 @@ class Compose:
 
     def __init__(self, path: Path, project: str) -> None:
         self.path, self.project = path, project
+        self.env = {**os.environ, "RTF": "4", "BASE": BASE}
 
     def argv(self, *args: str) -> list[str]:
         return ["docker-compose", "-f", str(self.path), "-p", self.project, *args]
-
-    env = {**os.environ, "RTF": "4", "BASE": BASE}
 
     def run(self, *args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
@@ -122,9 +121,7 @@ def compose(base: str, tmp_path: Path) -> Iterator[Compose]:
 
 def test_the_default_team_runs_in_compose_as_in_bench_mode(base: str) -> None:
     project = f"rctest{os.getpid()}up"
-    out = rolecast(
-        "compose", str(COMM), "--up", "--base", base, "--rtf", "4", "--project", project
-    )
+    out = rolecast("compose", str(COMM), "--up", "--base", base, "--rtf", "4", "--project", project)
     assert out.returncode == 0, out.stderr[-2000:]
     lines = [line for line in out.stdout.splitlines() if line.strip()]
     assert lines[-1].startswith("trace_hash=")  # the world's summary comes last
