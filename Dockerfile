@@ -15,22 +15,32 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PATH=/opt/venv/bin:$PATH
 
 WORKDIR /app
-COPY pyproject.toml README.md ./
+# EXTRAS names optional dependencies of the package, e.g. "record" (rerun-sdk) for the viewer.
+ARG EXTRAS=""
+# The dependencies first, from pyproject.toml alone: a change to the sources rebuilds only the
+# last layer.
+COPY pyproject.toml ./
+RUN python3 -m venv /opt/venv \
+    && if [ -f /etc/ssl/certs/ca-certificates.crt ]; then \
+         export PIP_CERT=/etc/ssl/certs/ca-certificates.crt; fi \
+    && python3 -c 'import subprocess, sys, tomllib; \
+p = tomllib.load(open("pyproject.toml", "rb"))["project"]; \
+extra = [d for e in sys.argv[1].split(",") if e for d in p["optional-dependencies"][e]]; \
+subprocess.check_call([sys.executable, "-m", "pip", "install", "--no-compile", *p["dependencies"], *extra])' \
+       "$EXTRAS" \
+    && rm -rf /root/.cache
+COPY README.md ./
 COPY wire ./wire
 COPY netem ./netem
 COPY agent ./agent
 COPY world ./world
 COPY scenarios ./scenarios
 COPY rolecast ./rolecast
-
-# EXTRAS names optional dependencies of the package, e.g. "record" (rerun-sdk) for the viewer.
-ARG EXTRAS=""
-RUN python3 -m venv /opt/venv \
-    && if [ -f /etc/ssl/certs/ca-certificates.crt ]; then \
+RUN if [ -f /etc/ssl/certs/ca-certificates.crt ]; then \
          export PIP_CERT=/etc/ssl/certs/ca-certificates.crt; fi \
-    && if [ -n "$EXTRAS" ]; then pip install ".[$EXTRAS]"; else pip install .; fi \
+    && pip install --no-compile --no-deps . \
     && find /opt/venv -name '__pycache__' -prune -exec rm -rf {} + \
-    && rm -rf /opt/venv/lib/python3*/site-packages/pip /root/.cache
+    && rm -rf /root/.cache
 
 # Processes talk over Zenoh; a router listens on 7447, the rerun web viewer on 9090.
 EXPOSE 7447

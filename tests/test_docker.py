@@ -173,3 +173,16 @@ def test_a_second_process_with_a_robots_id_is_refused(compose) -> None:  # type:
         text=True,
     )
     assert running.stdout.split() == ["true"]  # the first one goes on
+
+
+def test_a_secured_team_runs_in_compose_with_its_keys_mounted(compose, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    keys = rolecast("team", "keys", str(COMM), "--out", str(tmp_path / "keys"))
+    assert keys.returncode == 0, keys.stderr
+    c = compose(COMM)  # its file is in tmp_path: ./keys is mounted at /keys
+    c.env["ROLECAST_KEYS"] = "/keys"
+    world = c.run("run", "--rm", "-T", "world", timeout=240)
+    assert world.returncode == 0, world.stderr[-3000:]
+    assert world.stdout.strip().splitlines()[-1] == f"trace_hash={_bench_hash(COMM, 1)}"
+    assert "team is open" not in world.stderr  # the open-team warning is for open teams
+    router = c.run("logs", "router")
+    assert "listening on tls/0.0.0.0:7447" in router.stdout, router.stdout
