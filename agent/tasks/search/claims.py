@@ -820,7 +820,7 @@ def lose(view: View, p: int) -> Assign:
     claims = view.tuple_var("claims")
     kept: list[float] = []
     until = view.now_s + c.lease_s + c.handover_s
-    hushed = tuple(x for x in view.tuple_var("quiet"))
+    hushed = view.tuple_var("quiet")
     for i in range(0, len(claims), 3):
         if int(claims[i + 1]) != p:
             kept.extend(claims[i : i + 3])
