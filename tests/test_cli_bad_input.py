@@ -112,3 +112,21 @@ def test_a_scenario_nested_100000_deep_is_one_line_and_exit_2(
     assert one_clean_line(proc.stderr) == f"{path}: (top level): nested too deeply " + (
         "(arrays or tables within each other)"
     )
+
+
+def test_a_figure_without_matplotlib_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    """matplotlib is the `plot` extra (a robot or world image needs none): a figure command
+    run without it says which extra to install, in one line."""
+    code = (
+        "import sys; sys.modules['matplotlib'] = None; sys.argv = ['rolecast', 'plot', "
+        f"'timeline', {COMM!r}, '--out', {str(tmp_path / 't.png')!r}]; "
+        "from rolecast.cli.app import main; main()"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "error: figures need matplotlib: pip install 'rolecast[plot]' (scripts/setup.sh does)"
+    ]
+    assert not (tmp_path / "t.png").exists()
