@@ -143,7 +143,7 @@ def test_a_four_robot_team_completes_and_a_dead_robot_is_reported(compose) -> No
         env=c.env,
     )
     try:
-        time.sleep(12.0)  # the run has begun (the world waits for all four first)
+        time.sleep(8.0)  # the run has begun (the world waits for all four first), not ended
         killed = c.run("kill", "robot4")
         assert killed.returncode == 0, killed.stderr
         stdout, stderr = world.communicate(timeout=240)
