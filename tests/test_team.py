@@ -391,6 +391,9 @@ def test_the_compose_file_is_what_rolecast_compose_writes_and_any_team_gets_one(
     assert {"router", "world", "robot1", "robot2", "robot3", "robot4"} <= services
     assert config.stdout.count("build:") == 2  # the router builds the image; the viewer its own
     assert f"{tmp_path}:/scenario:ro" in config.stdout and "/scenario/four.toml" in config.stdout
+    bad = rolecast("compose", str(four), "--out", str(tmp_path / "no" / "team.yml"))
+    assert bad.returncode == 2 and bad.stderr.startswith("error: --out: cannot write")
+    assert len(bad.stderr.strip().splitlines()) == 1
 
 
 # -- errors a user can cause -------------------------------------------------------------------

@@ -300,7 +300,10 @@ def compose(
         if out is None:
             typer.echo(text, nl=False)
         else:
-            out.write_text(text, encoding="utf-8")
+            try:
+                out.write_text(text, encoding="utf-8")
+            except OSError as exc:
+                fail(f"--out: cannot write {out}: {exc.strerror}", 2)
             typer.echo(f"compose: wrote {out} (robots {', '.join(map(str, ids))})")
         return
     env = {"SEED": str(seed), "LOSS": str(loss), "LOSS_KINDS": kinds, "RTF": str(rtf)}
