@@ -246,6 +246,7 @@ def _end(pids: set[int]) -> list[int]:
     return running
 
 
+@pytest.mark.slow  # real process teams, one after another: in CI's slow set
 @pytest.mark.timeout(150)
 def test_a_small_team_chaos_batch_runs_end_to_end(tmp_path: Path) -> None:
     argv = [sys.executable, "-m", "rolecast.cli", "chaos", "--team", "--runs", "2"]

@@ -132,6 +132,7 @@ def _finish(proc: subprocess.Popen[bytes]) -> str:
     return text
 
 
+@pytest.mark.slow  # a real cluster: in CI's slow set, not the default run
 def test_a_sweep_on_a_dask_cluster_gives_the_local_pools_rows(
     cluster: Cluster, tmp_path: Path
 ) -> None:
@@ -143,6 +144,7 @@ def test_a_sweep_on_a_dask_cluster_gives_the_local_pools_rows(
     assert {_key(r): r["trace_hash"] for r in remote} == by_key  # the same runs, bit for bit
 
 
+@pytest.mark.slow  # a real cluster: in CI's slow set, not the default run
 def test_a_worker_killed_mid_sweep_leaves_every_row_exactly_once(
     cluster: Cluster, tmp_path: Path
 ) -> None:
