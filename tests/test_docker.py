@@ -2,8 +2,8 @@
 
 The image is built on a base made from Debian's packages (`scripts/docker-base.sh`), as on a
 machine with no image registry. Every container, network and volume a test makes it takes down
-again (each run has its own compose project). Without a usable engine the module is skipped
-with one line saying so (`.ci/run` starts `dockerd` when it can).
+again (each run has its own compose project). Without a usable engine every test fails with
+one line saying why (`.ci/run` starts `dockerd` when none runs).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def _engine_problem() -> str | None:
 def base() -> str:
     problem = _engine_problem()
     if problem is not None:
-        pytest.skip(f"Docker tests not run: {problem}")
+        pytest.fail(f"the Docker tests need a Docker engine: {problem}", pytrace=False)
     have = subprocess.run(["docker", "image", "inspect", BASE], capture_output=True, timeout=60)
     if have.returncode != 0:
         made = subprocess.run(

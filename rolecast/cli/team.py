@@ -292,8 +292,9 @@ def compose(
     if not (root / "Dockerfile").is_file():
         fail("compose needs the project's source tree (its Dockerfile); none next to it", 2)
     ids = guard(lambda: team_compose.team_ids(scenario, seed))
+    # The image's build context as the file sees it (a temporary file of --up: absolute).
     where = out.resolve().parent if out is not None else root
-    context = os.path.relpath(root, where) if out is not None or not up else str(root)
+    context = str(root) if up and out is None else os.path.relpath(root, where)
     made = shlex.join(["rolecast", "compose", str(scenario)])
     text = compose_text(scenario, ids, root, context=context, command=made)
     if not up:
@@ -310,8 +311,6 @@ def compose(
     env.update({"BASE": base} if base else {})
     with tempfile.TemporaryDirectory(prefix="rolecast-compose-") as tmp:
         path = out if out is not None else Path(tmp) / "docker-compose.yml"
-        if out is None:
-            text = compose_text(scenario, ids, root, context=str(root), command=made)
         path.write_text(text, encoding="utf-8")
         name = project or f"rolecast{os.getpid()}"
         try:

@@ -50,8 +50,8 @@ def compose_text(
     lines = _header(scenario, ids, command) + _common(mount)
     lines += ["services:"]
     router = ["router", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"]
-    lines += _service("router", router, build=context, after=())
-    lines[-1:] = ["    expose:", f'      - "{ROUTER_PORT}"', ""]
+    expose = ["    expose:", f'      - "{ROUTER_PORT}"']
+    lines += _service("router", router, build=context, after=(), extra=expose)
     for robot in ids:
         argv = ["robot", f"--id={robot}", path, *client, *run]
         lines += _service(f"robot{robot}", argv, after=("router",))
@@ -99,7 +99,12 @@ def _common(mount: str | None) -> list[str]:
 
 
 def _service(
-    name: str, argv: Sequence[str], *, after: Sequence[str], build: str | None = None
+    name: str,
+    argv: Sequence[str],
+    *,
+    after: Sequence[str],
+    build: str | None = None,
+    extra: Sequence[str] = (),
 ) -> list[str]:
     lines = [f"  {name}:", "    <<: *rolecast"]
     if build is not None:
@@ -107,7 +112,7 @@ def _service(
     if after:
         lines += ["    depends_on:", *(f"      - {d}" for d in after)]
     lines += ["    command:", *(f"      - {json.dumps(a)}" for a in argv)]
-    return [*lines, ""]
+    return [*lines, *extra, ""]
 
 
 def _build(context: str, extras: str = "${EXTRAS:-}") -> list[str]:
