@@ -176,7 +176,12 @@ def test_forged_frames_on_an_open_team_are_counted_drops_and_the_run_completes()
     assert follow["spoofed"] >= 1, seen  # the peer_lost event
     assert follow["far_time"] >= 2 and lead["far_time"] >= 1, seen  # observation, result
     for row in (lead, follow):
-        assert row["results_revoked"] == 1 and row["bad_key"] >= 1 and row["early"] >= 1, seen
+        assert row["results_revoked"] == 1 and row["bad_key"] >= 1, seen
+    # The forged ready tokens start the world once the last robot's liveliness token is up.
+    # A robot that was up sooner is ready only a settling time after it sees that token, so its
+    # first observations come early; the last one may have been ready before its own token
+    # (it saw its peers at once), so only the team's total is certain.
+    assert lead["early"] + follow["early"] >= 1, seen
     assert summary["team"]["processes"]["world"]["rss_peak_kb"] < 250_000, seen
     finals = summary["team"]["reports_missing"]
     assert finals == {}, seen  # the clamped claim asked for nothing that was not sent
