@@ -27,6 +27,10 @@
   detour swung its latch point off the box. Now a robot beside the leader turns by where its
   latch is (`flows.lateral_gain`), and every robot that holds the box gives way to it before
   its arm's limit (`agent.tasks.manipulation.arm`).
+* A grasp broken in a holonomic team of six under loss alone (root seed 6): the leader, pinned
+  by the box against an obstacle, commanded its arm's reflex (move with the box), and the
+  followers drove that command as the formation's velocity. A robot now passes on less of its
+  command the more its own arm strains (`flows.own_throttle`).
 """
 
 from __future__ import annotations
@@ -40,12 +44,13 @@ import pytest
 from agent.automaton.model import View
 from agent.tasks import manipulation
 from agent.tasks.manipulation import failover, flows
-from agent.tasks.manipulation.automaton import _implicit_take
+from agent.tasks.manipulation.automaton import _implicit_take, state_data
 from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
 from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
 from rolecast.sim.world_run import RunOptions, run_file
+from wire.body import Observation
 from wire.messages import Event, State
 
 RESIGN = (
@@ -160,6 +165,7 @@ CHAOS = {
     (4, 3774): "a rear follower pinned at an obstacle while the leader pulled the box away",
     (4, 8238): "a follower held back at an obstacle while the leader pulled: its grasp broke",
     (6, 1200): "a loss while the first leader was still Docked: its lowest follower led beside it",
+    (6, 7230): "a leader pinned by the box at an obstacle: followers drove its reflex's command",
 }
 
 
@@ -200,6 +206,27 @@ def test_a_leader_slows_then_stops_as_a_followers_arm_nears_its_limit() -> None:
     half = (flows.LEAD_SLOW + flows.ARM_SOFT) / 2
     assert keep({2: half * 0.1, 3: 0.0}) == pytest.approx(0.5)
     assert keep({}) == 1.0 and keep({2: 0.2}) == 0.0
+
+
+def test_a_leader_passes_on_less_of_its_command_as_its_own_arm_strains() -> None:
+    """`flows.own_throttle`, in the broadcast followers take the formation's velocity from: the
+    whole command below ARM_SOFT of the leader's breaking deflection, none from ARM_HARD, where
+    its command is its arm's reflex alone (6:7230: pinned by the box against an obstacle)."""
+
+    def broadcast(deflection: float, box: int = 7) -> tuple[float, float]:
+        view = View(2, {"arm_max_m": {2: 0.1}, "box": 7}, Random(0))
+        view.obs = Observation(0, 1, 5.0, 2, (1.0, 1.0, 0.0), (0.0, 0.0, 0.0),
+                               (deflection, 0.0, 0.0, 0.0), box)  # fmt: skip
+        view.vars = {"heir": -1, "heir_for": "", "lapsed": False}
+        view.cmd = (0.4, -0.2, 0.1)
+        d = state_data(view)
+        return float(d["ux"]), float(d["uy"])
+
+    assert broadcast(0.03) == broadcast(0.07) == (0.4, -0.2)  # a follower's leader slows here
+    assert broadcast(0.096) == (0.0, 0.0)  # 0.96 of its limit: the reflex alone drives
+    half = (flows.ARM_SOFT + flows.ARM_HARD) / 2 * 0.1
+    assert broadcast(half) == pytest.approx((0.2, -0.1))
+    assert broadcast(0.096, box=-1) == (0.4, -0.2)  # not holding: no strain
 
 
 def test_a_loss_the_lost_leader_came_back_from_elects_nobody() -> None:

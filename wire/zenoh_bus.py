@@ -97,7 +97,11 @@ QUEUE_BYTES_MAX = 32 * 1024 * 1024
 ALIVE_QUEUE_MAX = 10_000
 DRAIN_MAX = 1_000
 CLOSE_TIMEOUT_S = 2.0
-CONNECT_TIMEOUT_MS = 10_000
+# A client's wait for its router. Docker compose starts the router and its clients together,
+# and on a loaded host the router's Python took longer than 10 s to listen: two of four robots
+# gave up while the others waited for them (`tests/test_docker.py`). As long as the world waits
+# for its robots (`world.process`, 60 s), so a late router fails no one.
+CONNECT_TIMEOUT_MS = 60_000
 # Well above the codec's limit, so oversize payloads normally reach (and are counted by) us,
 # while a hostile peer still cannot make Zenoh reassemble a gigabyte (its default).
 RX_MESSAGE_MAX_BYTES = 16 * SIZE_MAX_BYTES

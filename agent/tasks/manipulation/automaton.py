@@ -684,11 +684,14 @@ def initial_mode(
 
 
 def state_data(view: View) -> Mapping[str, Scalar]:
-    """Broadcast with the state: the arm's deflection (the leader's x_a of eqs. 9–11)."""
+    """Broadcast with the state: the arm's deflection (the leader's x_a of eqs. 9–11) and the
+    command, which followers take as the formation's velocity (`flows.leader_velocity`) — held
+    back as this robot's own arm strains (`flows.own_throttle`)."""
     obs = f.obs_of(view) if view.obs is not None else None
     if obs is None:
         return {}
-    ux, uy, uw = view.cmd
+    keep = f.own_throttle(view)
+    ux, uy, uw = (keep * u for u in view.cmd)
     heir, why = view.int_var("heir"), str(view.vars["heir_for"])
     return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw, "heir": heir,
             "heir_for": why, "lapsed": bool(view.vars["lapsed"])}  # fmt: skip

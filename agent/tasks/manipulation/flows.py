@@ -261,6 +261,22 @@ def team_throttle(view: View) -> float:
     return min(1.0, max(0.0, (ARM_SOFT - strain) / (ARM_SOFT - LEAD_SLOW)))
 
 
+def own_throttle(view: View) -> float:
+    """The share of its command a robot passes on to its followers as the formation's
+    velocity: the share that is its role's own, 1 below ``ARM_SOFT`` of its arm's limit,
+    falling to 0 at ``ARM_HARD``, where its arm's reflex alone drives (`arm.relieve`).
+
+    The reflex's command (move with the box) is no direction for the formation. A leader
+    pinned between the box and an obstacle commanded "with the box", into the obstacle, and
+    followers that drove that velocity pushed the box further into its arm until the grasp
+    broke (chaos ``--replay 6:7230``). Held back, they stop pushing, the box stops, and the
+    leader finds itself wedged and backs up. (Throttling from ``LEAD_SLOW``, as for the
+    followers' arms, slowed turns that strain the leader's arm: 400 runs at seed 13, 5 more
+    timeouts without faults.)"""
+    blend = (arm_strain(view) - ARM_SOFT) / (ARM_HARD - ARM_SOFT)
+    return min(1.0, max(0.0, 1.0 - blend))
+
+
 def arm_strain(view: View) -> float:
     """The arm's deflection as a fraction of its breaking deflection (0 if not holding)."""
     if not holding(view) or "arm_max_m" not in view.params:

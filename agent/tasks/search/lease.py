@@ -142,12 +142,22 @@ def send_back(view: View) -> list[Outgoing]:
 
 def hear_back(view: View) -> Assign:
     """A peer is back after a lapse: lose it, unless it is lost already, and note that it
-    asks to be taken back (a ``back`` older than its current epoch or request is stale)."""
+    asks to be taken back (a ``back`` older than its current epoch or request is stale).
+
+    One older than the epoch that the peer's own welcome began (it lapsed, then took this
+    robot back while out, counting it lost, so it rejoined without this robot's welcome) still
+    counts it among the lost, so that it arbitrates nothing again here as for every other
+    peer, but ends nothing it holds now: before, this robot alone went on counting it an
+    arbiter, and claims sent to it were deferred for good (chaos ``--replay 12:129 --family
+    search``)."""
     p, b = sender(view), float(md(view, "b"))
     since = epoch_of(view, p)
     asked = row_of(view.tuple_var("rejoining"), p, 2)
-    if p == view.robot or (since is not None and b <= since) or (asked and b <= asked[1]):
+    if p == view.robot or (asked and b <= asked[1]):
         return {"newly_lost": False}
+    if since is not None and b <= since:
+        lost = view.tuple_var("lost")
+        return {"newly_lost": False, "lost": lost if float(p) in lost else (*lost, float(p))}
     assign: Assign = {"newly_lost": False} if is_lost(view, p) else lose(view, p)
     assign["rejoining"] = (*without(view.tuple_var("rejoining"), p, 2), float(p), b)
     return assign
