@@ -198,3 +198,17 @@ def test_a_leader_cut_off_from_its_arbiter_gives_the_lead_up_before_it_is_grante
     others = [t_s for t_s, r, (_, obj, _) in roles if r != 8 and obj == 2 and t_s > cut_s]
     assert let_go_s < heal_s and (not others or let_go_s <= min(others))
     assert any(t.robot == 8 and t.reason == "welcomed" and t.t_s > heal_s for t in trace)
+
+
+def test_a_back_older_than_the_robots_own_welcome_still_ends_its_arbitration() -> None:
+    """12:129: robots lapse one after another (pauses, cuts, a kill); one took a peer back while
+    it was out itself, counting that peer lost, and rejoined without the peer's welcome. The
+    peer's epoch for it began with that welcome, so its older ``back`` was taken as stale: the
+    peer alone still counted it an arbiter and deferred the claims sent to it for good. Such a
+    back now counts the robot among the lost, and the run completes."""
+    wr, _ = _replay(12, 129)
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    team = [r.id for r in wr.world.scenario.robots]
+    lost = {r: set(e.vars["lost"]) for r, e in wr.bench.engines.items()}
+    everyone = set().union(*lost.values())
+    assert all(v == everyone for v in lost.values()), (team, lost)  # they agree on arbiters
