@@ -38,8 +38,9 @@ before it is copied; anything ``decode`` rejects is dropped on the loop. Both co
 congestion control DROP (with a full transmit queue a put waits at most Zenoh's
 ``wait_before_drop``, 1 ms by default, then drops). Each message type travels in a lane with
 its own Zenoh priority: role exchange (Event, Ack) above the body loop (Observation, Command)
-above the periodic State broadcasts, which double as heartbeats. Exchange messages are also
-*express* (sent without waiting to fill a batch). As with ``MemoryBus``, a process's own
+above the periodic State broadcasts, which double as heartbeats, above a robot's trace
+reports (Events on its ``.../trace`` key, batched: `REPORT_KEY_SUFFIX`). Exchange messages are
+also *express* (sent without waiting to fill a batch). As with ``MemoryBus``, a process's own
 subscriptions receive what it publishes.
 
 **Configuration** (``make_config``): explicit endpoints, multicast scouting off unless asked,
@@ -260,6 +261,7 @@ class Lane(enum.Enum):
     PERIODIC = "periodic"  # State broadcasts, which double as heartbeats
     BODY = "body"  # Observation and Command, the world <-> robot control loop
     EXCHANGE = "exchange"  # Event and Ack: role exchange, allocation, commitments
+    REPORT = "report"  # a robot's trace reports to the world (``rc/<team>/robot/<id>/trace``)
 
 
 LANE_OF: dict[type, Lane] = {
@@ -273,7 +275,13 @@ _PRIORITY: dict[Lane, zenoh.Priority] = {
     Lane.PERIODIC: zenoh.Priority.DATA,
     Lane.BODY: zenoh.Priority.INTERACTIVE_LOW,
     Lane.EXCHANGE: zenoh.Priority.INTERACTIVE_HIGH,
+    Lane.REPORT: zenoh.Priority.DATA_LOW,
 }
+# Reports are Events, but bulk: a step can make several and the end of a run resends dozens at
+# once. In the exchange lane each went express, a batch of its own, into a transmit queue one
+# batch deep: a burst on a slow link (a 20-robot team in docker compose) lost hundreds per
+# robot, and so did the resends. In their own lane they are batched, below the control loop.
+REPORT_KEY_SUFFIX = "/trace"
 
 
 # --- counters ---------------------------------------------------------------------------
@@ -563,7 +571,8 @@ class ZenohBus:
 
     def publish(self, key: str, msg: Any) -> None:
         """Encode msg and send it on key in its type's lane; EncodeError for a bad message."""
-        self.publish_bytes(key, encode(msg), lane=LANE_OF.get(type(msg), Lane.PERIODIC))
+        lane = Lane.REPORT if key.endswith(REPORT_KEY_SUFFIX) else LANE_OF.get(type(msg))
+        self.publish_bytes(key, encode(msg), lane=lane or Lane.PERIODIC)
 
     def publish_bytes(self, key: str, payload: bytes, *, lane: Lane = Lane.PERIODIC) -> None:
         """Send raw bytes on key; network failures are counted, never raised."""

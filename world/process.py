@@ -50,6 +50,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -94,6 +95,9 @@ TIME_LIMIT = "time limit"
 # A robot process the OS holds off the CPU for tens of milliseconds (a busy machine does) must
 # not look silent: the world waits at least this long for a tick's commands.
 WINDOW_MIN_WALL_S = 0.2
+# The end waits result_timeout_wall_s for the finals and the missing reports, and a second more
+# each time fewer are missing, up to this (a large team's resends take more than 3 s).
+RESULT_WAIT_MAX_WALL_S = 30.0
 RESEND_MAX = 60  # report numbers per resend request (an event carries at most 64 items)
 
 
@@ -465,12 +469,17 @@ class WorldProcess:
         )
         loop = asyncio.get_running_loop()
         until = loop.time() + self.cfg.result_timeout_wall_s
+        cap = loop.time() + RESULT_WAIT_MAX_WALL_S
+        left = math.inf
         while loop.time() < until:
             owing = {r for r, b in self._bodies.items() if b.waited_for} - out.finals
             if owing:
                 self.bus.publish(result_key(self.cfg.team), result)
             if self._ask_for_gaps() and not owing:
                 return
+            now = sum(len(self._gaps(r)) for r in out.finals) + len(owing)
+            if now < left:  # the resends are coming in: give them the time they need
+                left, until = now, min(cap, max(until, loop.time() + 1.0))
             await asyncio.sleep(0.1)
         missing = sorted(set(self._bodies) - out.finals)
         gaps = {r: len(self._gaps(r)) for r in out.finals if self._gaps(r)}
