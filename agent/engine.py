@@ -249,10 +249,8 @@ class RoleEngine:
             id(e) for e in automaton.edges if _enters(automaton, e, exclusive)
         )
         self._barred: frozenset[int] = frozenset()  # edges that may not fire this step
-        self._confirms = bool(exclusive) or automaton.peer_leases  # States carry `heard`
         self._heard_s: dict[int, float] = {}  # peer -> send time of its latest State heard
         self._confirmed_s: dict[int, float] = {}  # peer -> when it last heard this robot
-        self._confirmed_view = MappingProxyType(self._confirmed_s)
         self._unheard: set[int] = set()  # forgotten peers (lost, maybe only paused or cut off)
         self._dead: set[int] = set()  # forgotten peers whose process is gone
         self._lapsed_s = math.inf  # when the current lease lapse began (inf: lease valid)
@@ -341,10 +339,6 @@ class RoleEngine:
         self._last_s = now_s
         if self._start_s is None:
             self._start_s = now_s
-            for peer in self.peers:  # nobody has confirmed anything yet: the run starts now
-                self._confirmed_s.setdefault(peer, now_s)
-        if self.lease_s is not None and self.automaton.peer_leases:
-            view.confirmed_s = self._confirmed_view
         if not self._entered:
             self._entered = True
             for name in self._chain:
@@ -407,7 +401,7 @@ class RoleEngine:
                 known = self._peers.get(msg.sender)
                 if known is None or msg.seq > known.seq:  # reordered broadcasts are stale
                     self._peers[msg.sender] = msg
-                    if self.lease_s is not None and self._confirms:
+                    if self.lease_s is not None and self._exclusive:
                         self._heard_from(msg)
             elif type(msg) is Ack:
                 if msg.dest == self.robot:
@@ -670,18 +664,8 @@ class RoleEngine:
         )
         step.outbox.append(state)
 
-    def hear_state(self, msg: State) -> None:
-        """A peer's State that a shell took for this engine (its own heartbeats: the task has
-        no States, `Automaton.peer_leases`): what it confirms of this robot counts."""
-        if self.lease_s is not None and self._confirms and msg.sender not in self._dead:
-            self._heard_from(msg)
-
-    def heard_pairs(self) -> tuple[tuple[int, float], ...]:
-        """(peer, send time of its latest State heard), for a State this robot sends."""
-        return self._heard_pairs()
-
     def _heard_pairs(self) -> tuple[tuple[int, float], ...]:
-        if self.lease_s is None or not self._confirms:
+        if self.lease_s is None or not self._exclusive:
             return ()
         return tuple(sorted(self._heard_s.items()))[:HEARD_MAX]
 

@@ -525,9 +525,6 @@ class RobotProcess:
         live = [m for m in inbox if not self.liveness.is_lost(m.sender)]
         self.counters["from_lost"] += len(inbox) - len(live)
         if self._own_heartbeat:  # the task sends no states, so it is given none
-            for msg in live:
-                if type(msg) is State:  # but what they confirm of this robot counts
-                    self.engine.hear_state(msg)
             live = [m for m in live if type(m) is not State]
         result = self.engine.step(now_s, obs, live)
         self._send(result)
@@ -571,10 +568,7 @@ class RobotProcess:
         # rather than on the next observation, when every robot is busy and the world waits.
         self.bus.flush()
         self._beats += 1
-        heard = self.engine.heard_pairs()
-        beat = State(
-            self.cfg.robot, self._beats, obs.t_s, self.engine.mode, 0, obs.pose, obs.vel, {}, heard
-        )
+        beat = State(self.cfg.robot, self._beats, obs.t_s, self.engine.mode, 0, obs.pose, obs.vel)
         self.bus.publish(state_key(self.cfg.team, self.cfg.robot), self._stamped(beat))
 
     def _send(self, result: StepResult) -> None:

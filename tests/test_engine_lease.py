@@ -157,27 +157,3 @@ def test_an_event_whose_edge_the_lease_bars_waits_for_the_bar_to_lift() -> None:
     assert kinds == ["unhandled"] and e.counters["unhandled"] == 1  # "other" only
     out = e.step(0.8, None, [State(2, 1, 0.8, "Follow", heard=((1, 0.7),))])  # the cut heals
     assert e.mode == "Scout" and [t.reason for t in out.transitions] == ["confirmed"]
-
-
-def test_a_task_with_leases_of_its_own_reads_its_peers_confirmations_from_a_shells_beats() -> None:
-    """A task with no exclusive mode and no States of its own (search: the shell sends its
-    heartbeats) still holds claims on its peers' confirmations (`Automaton.peer_leases`): the
-    shell hands the engine each heartbeat it takes, and its own beats say whom it heard."""
-    modes = [Mode("Explore", terminal=True)]
-    plain = Automaton("plain", modes, [])
-    leased = Automaton("leased", modes, [], peer_leases=True)
-    for a, expect in ((plain, None), (leased, {2: 1.1, 3: 1.0})):
-        e = RoleEngine(a, 1, (1, 2, 3), state_period_s=None, lease_s=LEASE_S)
-        e.step(1.0, None, [])
-        e.hear_state(State(2, 1, 1.2, "Explore", heard=((1, 1.1),)))
-        e.hear_state(State(3, 1, 1.3, "Explore", heard=((1, 0.1), (2, 1.0))))
-        seen: dict[int, float] = {}
-        e._view.confirmed_s = None  # a step sets it afresh
-        e.step(1.4, None, [])
-        if e._view.confirmed_s is not None:
-            seen = dict(e._view.confirmed_s)
-        assert (seen or None) == expect, a.name  # 3's word older than the start counts as it
-        assert e.heard_pairs() == (((2, 1.2), (3, 1.3)) if expect else ())
-    off = RoleEngine(leased, 1, (1, 2), state_period_s=None)  # no leases in this run
-    off.step(0.0, None, [])
-    assert off._view.confirmed_s is None

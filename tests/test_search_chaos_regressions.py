@@ -96,9 +96,8 @@ def test_a_pause_past_the_lease_but_not_the_deadline_is_a_loss_for_every_peer() 
     trace = wr.bench.trace.transitions
     assert [t.reason for t in trace if t.robot == robot and t.reason == "lapsed"] == ["lapsed"]
     peers = {r.id for r in wr.world.scenario.robots} - {robot}
-    # (Leaders whose arbiter robot 5 was lapse too: their leases go unconfirmed meanwhile.)
-    assert {t.robot for t in trace if t.reason == "hear_back"} >= peers
-    assert {t.robot for t in trace if t.reason == "take_back"} >= peers
+    assert {t.robot for t in trace if t.reason == "hear_back"} == peers
+    assert {t.robot for t in trace if t.reason == "take_back"} == peers
     assert not [t for t in trace if t.reason == "peer_lost"]  # no detector told anyone
 
 
@@ -139,24 +138,22 @@ def test_a_hold_overtaken_by_the_next_go_does_not_stop_a_carrier() -> None:
     assert not [t for t in trace if t.robot == 2 and t.reason == "hold" and t.t_s > 68.0]
 
 
-def test_a_leader_whose_arbiter_is_paused_and_then_cut_off_leads_alone_or_not_at_all() -> None:
+def test_a_leader_whose_reclaim_a_partition_held_back_is_learnt_from_its_offer() -> None:
     """4:8905: robot 2, the arbiter of object 1, is paused and lost; robot 1 leads object 1
     and re-registers with the new arbiter, robot 3, but a partition of everyone holds the
     ``reclaim`` back past robot 3's grace. Robot 2, back, claimed object 1 and robot 3, its
-    table empty, granted it: two leaders, deadlocked. (First fixed by restoring the arbiter's
-    row from the leader's offers heard once the partition heals, `claims.hear_offer`.) With
-    leads held on their arbiter's confirmation, robot 1 lets go while robot 2 is paused, before
-    anyone else can lead object 1, and the object is led again through the protocol."""
+    table empty, granted it: two leaders, deadlocked. Robot 1's offers, heard once the
+    partition heals, now restore robot 3's row first: robot 2 is told "taken" and joins."""
     wr, _ = _replay(4, 8905)
     assert _unsafe(wr) == [] and wr.summary["completed"]
     roles = _log(wr).roles
-    pause_s = 4.95
-    led = [(t_s, r) for t_s, r, (mode, obj, _) in roles if obj == 1 and mode == "AttachLead"]
-    assert led[0][1] == 1 and led[0][0] < pause_s
-    let_go_s = min(t_s for t_s, r, (_, obj, _) in roles if r == 1 and t_s > pause_s and obj != 1)
-    assert all(t_s >= let_go_s for t_s, r in led if r != 1)
-    lapsed = [t.t_s for t in wr.bench.trace.transitions if t.robot == 1 and t.reason == "lapsed"]
-    assert lapsed and pause_s < lapsed[0] < 10.0  # in the pause, not on hearing of it
+    leaders = {r for _, r, (mode, obj, _) in roles if obj == 1 and mode == "AttachLead"}
+    assert leaders == {1}
+    trace = wr.bench.trace.transitions
+    heal_s = 12.63
+    assert any(t.robot == 3 and t.reason == "hear_offer" and t.t_s > heal_s for t in trace)
+    joined = [t_s for t_s, r, (mode, obj, lead) in roles if r == 2 and (obj, lead) == (1, 1)]
+    assert [t_s for t_s in joined if t_s > heal_s]  # it joined robot 1 once back
 
 
 def test_an_object_whose_leader_was_lost_is_granted_again_once_its_team_let_go() -> None:
@@ -177,38 +174,3 @@ def test_an_object_whose_leader_was_lost_is_granted_again_once_its_team_let_go()
     on_0 = [t_s for t_s, r, (mode, obj, _) in roles if obj == 0 and r != 8 and t_s > killed_s]
     assert on_0 and min(on_0) >= dropped_s  # nobody took object 0 up before robot 8 let go
     assert granted
-
-
-def test_a_leader_cut_off_from_its_arbiter_gives_the_lead_up_before_it_is_granted_again() -> None:
-    """6:9070: robot 8 leads object 2 and is cut off alone (partition 16.98-24.72 s); robot 3,
-    the object's arbiter, is killed at 18.82 s, and the new arbiter, whom robot 8's ``reclaim``
-    cannot reach, grants object 2 again after its grace: robot 8 kept leading it beside robot 1
-    for 15 s. A lead is now held on a lease the arbiter confirms (`claims.lead_lease_end`):
-    robot 8 lapses in the cut, before any grant, and takes part again once it heals."""
-    wr, _ = _replay(6, 9070)
-    assert _unsafe(wr) == [] and wr.summary["completed"]
-    cut_s, heal_s = 16.98, 24.72
-    trace = wr.bench.trace.transitions
-    lapsed = [t.t_s for t in trace if t.robot == 8 and t.reason == "lapsed"]
-    assert [t_s for t_s in lapsed if cut_s < t_s < heal_s]
-    roles = _log(wr).roles
-    led = [t_s for t_s, r, (mode, obj, _) in roles if r == 8 and obj == 2 and t_s <= cut_s]
-    assert led and roles  # robot 8 led object 2 when the cut began
-    let_go_s = min(t_s for t_s, r, (_, obj, _) in roles if r == 8 and t_s > cut_s and obj != 2)
-    others = [t_s for t_s, r, (_, obj, _) in roles if r != 8 and obj == 2 and t_s > cut_s]
-    assert let_go_s < heal_s and (not others or let_go_s <= min(others))
-    assert any(t.robot == 8 and t.reason == "welcomed" and t.t_s > heal_s for t in trace)
-
-
-def test_a_back_older_than_the_robots_own_welcome_still_ends_its_arbitration() -> None:
-    """12:129: robots lapse one after another (pauses, cuts, a kill); one took a peer back while
-    it was out itself, counting that peer lost, and rejoined without the peer's welcome. The
-    peer's epoch for it began with that welcome, so its older ``back`` was taken as stale: the
-    peer alone still counted it an arbiter and deferred the claims sent to it for good. Such a
-    back now counts the robot among the lost, and the run completes."""
-    wr, _ = _replay(12, 129)
-    assert _unsafe(wr) == [] and wr.summary["completed"]
-    team = [r.id for r in wr.world.scenario.robots]
-    lost = {r: set(e.vars["lost"]) for r, e in wr.bench.engines.items()}
-    everyone = set().union(*lost.values())
-    assert all(v == everyone for v in lost.values()), (team, lost)  # they agree on arbiters

@@ -78,7 +78,6 @@ class View:
 
     __slots__ = (
         "cmd",
-        "confirmed_s",
         "dt_s",
         "lease_valid",
         "msg",
@@ -103,9 +102,6 @@ class View:
         self.peers: Mapping[int, State] = MappingProxyType({})
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
-        # With leases on (agent.engine), per peer: the send time of this robot's latest State
-        # that the peer says it heard (a task's own leases, `Automaton.peer_leases`); else None.
-        self.confirmed_s: Mapping[int, float] | None = None
 
     # Typed reads of the automaton's variables. A variable keeps the type of its declared
     # initial value (resets assign values of that type), so these only tell the type checker
@@ -205,14 +201,10 @@ class Automaton:
         initial: str = "",
         doc: str = "",
         state_data: Callable[[View], Mapping[str, Scalar]] | None = None,
-        peer_leases: bool = False,
     ) -> None:
         self.name = name
         self.doc = doc
         self.state_data = state_data
-        # The task holds claims of its own on leases its peers confirm (no exclusive mode needs
-        # them): its States carry ``heard`` and its guards read ``View.confirmed_s``.
-        self.peer_leases = peer_leases
         self.modes: Mapping[str, Mode] = _index_modes(name, modes)
         self.variables: Mapping[str, Variable] = _index_variables(name, variables)
         self.edges: tuple[Edge, ...] = tuple(edges)

@@ -123,10 +123,6 @@ def run(
         period_s = next(iter(engines.values())).state_period_s or SHELL_HEARTBEAT_PERIOD_S
         for engine in engines.values():
             engine.lease_s = lease_s(deadline_s, period_s)
-            if engine.state_period_s is None and engine.automaton.peer_leases:
-                # Team mode's shell sends this task's heartbeats, and its peers' confirmations
-                # ride on them; here the engine sends them, through the same lossy links.
-                engine.state_period_s = period_s
     pauses = _Pauses(pause, engines, kills, deadline_s) if pause else None
     hooked: Mapping[int, RoleEngine] = engines if kills is None else kills.hooked
     while not world.done and world.t_s < limit_s:

@@ -150,12 +150,12 @@ from agent.tasks.search.claims import (
     give_up,
     granted_ok,
     hear_offer,
-    lapsing,
     may_arbitrate,
     note_lost,
     register,
     release,
     resign_stale,
+    resuming,
     send_claim,
     send_claim_msg,
     send_deferred,
@@ -347,7 +347,7 @@ LOST_PEERS: tuple[Loop, ...] = (
 # Every role: a robot not stepped for longer than its lease gives up all it held (lease.py).
 FROM_SEARCH: tuple[Row, ...] = (
    # target    k  prio guard     receive reset  send       name
-    (EXPLORE,  A, 60,  lapsing,  None,   lapse, send_back, "lapsed"),
+    (EXPLORE,  A, 60,  resuming, None,   lapse, send_back, "lapsed"),
 )  # fmt: skip
 
 FROM_EXPLORE: tuple[Row, ...] = (
@@ -440,7 +440,7 @@ def build() -> Automaton:
         *_edges(ATTACH, FROM_ATTACH),
         *_edges(TRANSPORT, FROM_TRANSPORT),
     ]
-    return Automaton(NAME, modes, edges, _variables(), SEARCH, __doc__ or "", peer_leases=True)
+    return Automaton(NAME, modes, edges, _variables(), SEARCH, __doc__ or "")
 
 
 def _loops(mode: str, rows: Sequence[Loop]) -> list[Edge]:

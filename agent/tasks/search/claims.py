@@ -173,47 +173,6 @@ def resuming(view: View) -> bool:
     return view.dt_s > cfg(view).lease_s
 
 
-def confirmer(view: View, obj: int) -> int | None:
-    """Who must keep confirming that it hears this robot while it leads `obj`: the object's
-    arbiter, or, if that is this robot, the one that would arbitrate `obj` on losing it
-    (None: nobody else could take `obj` over; with a limited radio claims are local)."""
-    c = cfg(view)
-    if local_claims(c):
-        return None
-    a = arbiter(view, obj)
-    if a != view.robot:
-        return a
-    lost = (*view.tuple_var("lost"), float(view.robot))
-    nxt = arbiter_among(c.team, lost, obj, view.tuple_var("epochs"))
-    return None if float(nxt) in lost else nxt
-
-
-def lead_lease_end(view: View) -> float:
-    """When this robot's lead of its object ends unless confirmed again: ``lease_s`` after the
-    latest of its States the confirmer says it heard (inf: it leads nothing, or no leases run).
-
-    A peer takes an object over only from a leader it has lost (its detector's deadline, longer
-    than the lease, from the leader's latest heartbeat it heard) or, as a new arbiter, that did
-    not re-register within the grace. A leader the confirmer has not heard for a lease has
-    given the lead up before either can happen (`lapsing`): a leader cut off alone kept it, and
-    the arbiter that took over from a killed one granted it again (chaos
-    ``--replay 6:9070 --family search``)."""
-    confirmed = view.confirmed_s
-    obj = view.int_var("obj")
-    if confirmed is None or obj == NO_OBJECT or not leads(view):
-        return math.inf
-    who = confirmer(view, obj)
-    if who is None:
-        return math.inf
-    return confirmed.get(who, math.inf) + cfg(view).lease_s
-
-
-def lapsing(view: View) -> bool:
-    """This robot's claims lapse in this step: it was not stepped for longer than its lease
-    (`resuming`), or its lead was not confirmed for a lease (`lead_lease_end`)."""
-    return resuming(view) or view.now_s > lead_lease_end(view)
-
-
 def is_out(view: View) -> bool:
     """This robot's claims lapsed and it waits for its peers to take it back: it takes part
     in nothing, reads nothing but the rejoin handshake and holds no object."""
@@ -791,7 +750,7 @@ def from_lost(view: View) -> bool:
     before it took this robot back: whatever it sent then, or was still in a mailbox, belongs
     to claims that have lapsed), or this robot's own claims have lapsed (`resuming`, `is_out`:
     then it reads only the rejoin handshake, ``back`` and ``welcome``, and losses)."""
-    if is_out(view) or lapsing(view):
+    if is_out(view) or resuming(view):
         return True
     lost, epochs = view.tuple_var("lost"), view.tuple_var("epochs")
     if not lost and not epochs:
@@ -914,7 +873,7 @@ def send_lost(view: View) -> list[Outgoing]:
     (``reclaim``, with its lead term, so its later release matches); a claim the lost peer
     was to answer, or one made afresh, goes to the object's arbiter now. A robot whose own
     claims lapsed this step sends nothing: the lapse drops them all."""
-    if lapsing(view):
+    if resuming(view):
         return []
     p = sender(view)
     team = cfg(view).team

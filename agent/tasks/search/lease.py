@@ -50,21 +50,10 @@ claim is read once its sender is back (epochs); and a robot takes part again onl
 peer has let go of whatever referred to it. A robot stopped for longer than its lease but
 less than the deadline was noticed by nobody: each peer loses it when its ``back`` arrives, so
 the new arbiter's grace (``handover_s``) must outlast the spread of those arrivals, as it must
-outlast the spread of the detectors' verdicts.
-
-*A lead confirmed by its arbiter.* A robot that keeps running while its heartbeats do not get
-through (cut off) is not stopped, so the lease above does not end; yet its arbiter may lose it
-and grant its object again, and a new arbiter its ``reclaim`` cannot reach grants the object
-after its grace. So a lead is also held on a lease its confirmer renews: the object's arbiter
-(or, for an object the leader arbitrates itself, the robot that would on losing it) says in
-each heartbeat when it last heard the leader (``State.heard``, `agent.engine`), and the lead
-lapses ``lease_s`` after that (`claims.lead_lease_end`), before the confirmer's deadline runs
-out or a new arbiter's grace ends. The lapse is the one above: ``back``, welcomes, a fresh
-start. Heartbeats carry the confirmations in both modes (team mode: the shell's; bench mode,
-where a failure detector is at work: the engine's, over the same lossy links). The price is
-a lapse when the confirmer is only paused or its heartbeats are lost for a lease. A team split
-into groups that each lose the other still has an arbiter on each side: only a quorum would
-keep those from granting one object twice, and this task has none (the README says so).
+outlast the spread of the detectors' verdicts. A robot that keeps running while its heartbeats
+do not get through (a partition in team mode) does not notice by itself: that needs a lease
+confirmed by its peers (`agent.engine`, on exclusive modes), which this task's messages do not
+carry.
 """
 
 from __future__ import annotations
@@ -75,7 +64,6 @@ from agent.tasks.search.claims import (
     epoch_of,
     is_lost,
     is_out,
-    lead_lease_end,
     lose,
     md,
     msg,
@@ -91,12 +79,10 @@ from wire.messages import BROADCAST
 
 
 def lapse(view: View) -> Assign:
-    """Give up everything held (the lease ended ``lease_s`` after the previous step, or the
-    lead's when its confirmer last heard this robot: `claims.lead_lease_end`), count this
-    robot among the lost, start its own epoch and wait for its peers' welcomes."""
+    """Give up everything held (the lease ended ``lease_s`` after the previous step), count
+    this robot among the lost, start its own epoch and wait for its peers' welcomes."""
     c = cfg(view)
     me, now = view.robot, view.now_s
-    end_s = lead_lease_end(view)
     lost = view.tuple_var("lost")
     awaiting = tuple(float(p) for p in c.team if p != me and not is_lost(view, p))
     assign: Assign = {
@@ -123,7 +109,7 @@ def lapse(view: View) -> Assign:
         "awaiting": awaiting,
         "out": bool(awaiting),
         "back_t": now,
-        "lapse_t": min(now, max(now - view.dt_s, min(now - view.dt_s + c.lease_s, end_s))),
+        "lapse_t": min(now, now - view.dt_s + c.lease_s),
     }
     obj = view.int_var("obj")
     if obj != NO_OBJECT and view.int_var("mem_obj") == NO_OBJECT and role(view) != EXPLORE:
@@ -142,22 +128,12 @@ def send_back(view: View) -> list[Outgoing]:
 
 def hear_back(view: View) -> Assign:
     """A peer is back after a lapse: lose it, unless it is lost already, and note that it
-    asks to be taken back (a ``back`` older than its current epoch or request is stale).
-
-    One older than the epoch that the peer's own welcome began (it lapsed, then took this
-    robot back while out, counting it lost, so it rejoined without this robot's welcome) still
-    counts it among the lost, so that it arbitrates nothing again here as for every other
-    peer, but ends nothing it holds now: before, this robot alone went on counting it an
-    arbiter, and claims sent to it were deferred for good (chaos ``--replay 12:129 --family
-    search``)."""
+    asks to be taken back (a ``back`` older than its current epoch or request is stale)."""
     p, b = sender(view), float(md(view, "b"))
     since = epoch_of(view, p)
     asked = row_of(view.tuple_var("rejoining"), p, 2)
-    if p == view.robot or (asked and b <= asked[1]):
+    if p == view.robot or (since is not None and b <= since) or (asked and b <= asked[1]):
         return {"newly_lost": False}
-    if since is not None and b <= since:
-        lost = view.tuple_var("lost")
-        return {"newly_lost": False, "lost": lost if float(p) in lost else (*lost, float(p))}
     assign: Assign = {"newly_lost": False} if is_lost(view, p) else lose(view, p)
     assign["rejoining"] = (*without(view.tuple_var("rejoining"), p, 2), float(p), b)
     return assign
