@@ -155,9 +155,12 @@ def ready_key(team: str, robot: int | str) -> str:
     return f"rc/{team}/ready/{robot}"
 
 
+TRACE_SUFFIX = "/trace"  # the last chunk of a robot's trace key (its reports' own lane)
+
+
 def trace_key(team: str, robot: int | str) -> str:
     """Key of a robot's reports (transitions, events, counters) to the summary's builder."""
-    return f"rc/{team}/robot/{robot}/trace"
+    return f"rc/{team}/robot/{robot}{TRACE_SUFFIX}"
 
 
 def result_key(team: str) -> str:

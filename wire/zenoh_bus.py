@@ -39,7 +39,7 @@ congestion control DROP (with a full transmit queue a put waits at most Zenoh's
 ``wait_before_drop``, 1 ms by default, then drops). Each message type travels in a lane with
 its own Zenoh priority: role exchange (Event, Ack) above the body loop (Observation, Command)
 above the periodic State broadcasts, which double as heartbeats, above a robot's trace
-reports (Events on its ``.../trace`` key, batched: `REPORT_KEY_SUFFIX`). Exchange messages are
+reports (Events on its ``.../trace`` key, `wire.team.TRACE_SUFFIX`; batched). Exchange messages are
 also *express* (sent without waiting to fill a batch). As with ``MemoryBus``, a process's own
 subscriptions receive what it publishes.
 
@@ -86,6 +86,7 @@ from wire.body import Command, Observation
 from wire.bus import Handler, Subscription
 from wire.codec import SIZE_MAX_BYTES, DecodeError, WireMessage, decode, encode
 from wire.messages import Ack, Event, State
+from wire.team import TRACE_SUFFIX
 
 log = logging.getLogger(__name__)
 _T = TypeVar("_T")
@@ -281,7 +282,6 @@ _PRIORITY: dict[Lane, zenoh.Priority] = {
 # once. In the exchange lane each went express, a batch of its own, into a transmit queue one
 # batch deep: a burst on a slow link (a 20-robot team in docker compose) lost hundreds per
 # robot, and so did the resends. In their own lane they are batched, below the control loop.
-REPORT_KEY_SUFFIX = "/trace"
 
 
 # --- counters ---------------------------------------------------------------------------
@@ -571,8 +571,10 @@ class ZenohBus:
 
     def publish(self, key: str, msg: Any) -> None:
         """Encode msg and send it on key in its type's lane; EncodeError for a bad message."""
-        lane = Lane.REPORT if key.endswith(REPORT_KEY_SUFFIX) else LANE_OF.get(type(msg))
-        self.publish_bytes(key, encode(msg), lane=lane or Lane.PERIODIC)
+        lane = LANE_OF.get(type(msg), Lane.PERIODIC)
+        if key.endswith(TRACE_SUFFIX):  # reports are Events, but bulk
+            lane = Lane.REPORT
+        self.publish_bytes(key, encode(msg), lane=lane)
 
     def publish_bytes(self, key: str, payload: bytes, *, lane: Lane = Lane.PERIODIC) -> None:
         """Send raw bytes on key; network failures are counted, never raised."""

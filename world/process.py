@@ -477,9 +477,9 @@ class WorldProcess:
                 self.bus.publish(result_key(self.cfg.team), result)
             if self._ask_for_gaps() and not owing:
                 return
-            now = sum(len(self._gaps(r)) for r in out.finals) + len(owing)
-            if now < left:  # the resends are coming in: give them the time they need
-                left, until = now, min(cap, max(until, loop.time() + 1.0))
+            still = sum(len(self._gaps(r)) for r in out.finals) + len(owing)
+            if still < left:  # the resends are coming in: give them the time they need
+                left, until = still, min(cap, max(until, loop.time() + 1.0))
             await asyncio.sleep(0.1)
         missing = sorted(set(self._bodies) - out.finals)
         gaps = {r: len(self._gaps(r)) for r in out.finals if self._gaps(r)}

@@ -30,10 +30,9 @@ LATERAL_MIN = 0.3  # of the reach: a latch this close to the axis cannot be turn
 
 def relieve(view: View, act: Actuation) -> Actuation:
     """The role's command, blended into one that relaxes the arm as it nears its limit."""
-    blend = (f.arm_strain(view) - f.ARM_SOFT) / (f.ARM_HARD - f.ARM_SOFT)
+    blend = f.reflex_blend(view)
     if blend <= 0.0:
         return act
-    blend = min(1.0, blend)
     relief = _relief(view)
     u = (
         (1.0 - blend) * act.u[0] + blend * relief[0],

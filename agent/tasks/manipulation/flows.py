@@ -273,8 +273,14 @@ def own_throttle(view: View) -> float:
     leader finds itself wedged and backs up. (Throttling from ``LEAD_SLOW``, as for the
     followers' arms, slowed turns that strain the leader's arm: 400 runs at seed 13, 5 more
     timeouts without faults.)"""
+    return 1.0 - reflex_blend(view)
+
+
+def reflex_blend(view: View) -> float:
+    """How much of a robot's command is its arm's reflex (`arm.relieve`): 0 below ``ARM_SOFT``
+    of its breaking deflection, rising to 1 at ``ARM_HARD``."""
     blend = (arm_strain(view) - ARM_SOFT) / (ARM_HARD - ARM_SOFT)
-    return min(1.0, max(0.0, 1.0 - blend))
+    return min(1.0, max(0.0, blend))
 
 
 def arm_strain(view: View) -> float:
