@@ -470,6 +470,15 @@ class RoleEngine:
             self.lease_s
         )
 
+    def held_until(self) -> float:
+        """When this robot's exclusive mode ends if it is never stepped again: its lease's end,
+        not before its latest step, as its next step would stamp the lapse (inf if it holds no
+        exclusive mode, or holds it without a lease)."""
+        if self.lease_s is None or not any(m in self._exclusive for m in self._chain):
+            return math.inf
+        latest_s = self._last_s if self._last_s is not None else 0.0
+        return max(latest_s, self.lease_until())
+
     def _check_lease(self, now_s: float, previous_s: float) -> None:
         until_s = self.lease_until()
         valid = now_s <= until_s

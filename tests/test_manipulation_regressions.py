@@ -166,6 +166,7 @@ CHAOS = {
     (4, 8238): "a follower held back at an obstacle while the leader pulled: its grasp broke",
     (6, 1200): "a loss while the first leader was still Docked: its lowest follower led beside it",
     (6, 7230): "a leader pinned by the box at an obstacle: followers drove its reflex's command",
+    (15, 2820): "a leader paused past the run's end held Lead to the end beside its successor",
 }
 
 

@@ -17,10 +17,10 @@ from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
-from rolecast.sim.trace import Trace, exclusive_overlaps
+from rolecast.sim.trace import SILENT, Trace, exclusive_overlaps
 from rolecast.tasks.base import RunOptions
 from rolecast.tasks.registry import binding_for
-from rolecast.team.summary import SILENT, _end_the_silent
+from rolecast.team.summary import _end_the_silent
 from scenarios import load_scenario
 from wire.messages import Event, State
 from world.pacing import Pacer

@@ -167,6 +167,6 @@ class Odometry:
         travelled = np.hypot(*(poses[:, :2] - last).T)
         self._error += self._rng.standard_normal(self._error.shape) * self._sd * travelled[:, None]
         self._last_xy = poses[:, :2].copy()
-        believed = poses + self._error
+        believed: np.ndarray = poses + self._error
         believed[:, 2] = (believed[:, 2] + np.pi) % (2 * np.pi) - np.pi
         return believed

@@ -6,6 +6,7 @@ import hashlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+from agent.automaton.model import EdgeKind
 from agent.engine import EngineEvent, Transition
 
 
@@ -37,6 +38,26 @@ class Trace:
         for e in self.events:
             h.update(f"{e.t_s!r} {e.robot} {e.kind} {e.detail}\n".encode())
         return h.hexdigest()
+
+
+LOST = "Lost"  # a robot whose process died, from its death
+SILENT = "Silent"  # a robot that steps no more, once its lease on an exclusive mode ended
+
+
+def fall_silent(trace: Trace, robot: int, at_s: float) -> None:
+    """Record that `robot`, stepped no more, left its last mode for "Silent" at at_s (its
+    lease's end), unless it moved on by itself after at_s or was already lost or silent."""
+    if any(t.robot == robot and t.t_s > at_s for t in trace.transitions):
+        return
+    mode = trace.initial.get(robot, SILENT)
+    for t in trace.transitions:
+        if t.robot == robot:
+            mode = t.target
+    if mode in (SILENT, LOST):
+        return
+    quiet = Transition(at_s, robot, mode, SILENT, EdgeKind.REALLOCATION, "lease ended")
+    trace.transitions.append(quiet)
+    trace.transitions.sort(key=lambda t: (t.t_s, t.robot))  # stable: keeps each robot's order
 
 
 @dataclass(frozen=True, slots=True)

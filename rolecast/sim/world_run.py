@@ -54,7 +54,7 @@ from netem.net import Netem
 from netem.reach import UNLIMITED, Reach
 from rolecast.seeds import child_seed
 from rolecast.sim.lockstep import Bench
-from rolecast.sim.trace import Overlap, exclusive_overlaps
+from rolecast.sim.trace import Overlap, exclusive_overlaps, fall_silent
 from rolecast.tasks.base import Binding, RunOptions
 from rolecast.tasks.registry import binding_for
 from scenarios.load import load_scenario
@@ -143,7 +143,7 @@ def run(
         bench.reach.place(world.robot_ids, world.robot_xy())
     drops += _drops(obs)
     if pauses is not None:
-        pauses.resume_all(bench)
+        pauses.resume_all(bench, world.t_s)
     summary = _summary(bench, world, binding, opts, drops, kills)
     if pauses is not None:
         summary["paused"] = pauses.report()
@@ -328,9 +328,17 @@ class _Pauses:
         for robot, command in commands.items():
             self.grasp[robot] = command.grasp
 
-    def resume_all(self, bench: Bench) -> None:
-        """Put back the engines of robots still paused when the run ended (for the summary)."""
-        for robot in list(self.paused):
+    def resume_all(self, bench: Bench, end_s: float) -> None:
+        """Put back the engines of robots still paused when the run ended (for the summary).
+
+        One that holds an exclusive mode is recorded leaving it when its lease ended, as its
+        next step would have stamped it: otherwise its last mode would last to the end of the
+        trace, beside a successor the lease let in (`--replay 15:2820`: a leader paused to
+        past the end)."""
+        for robot, engine in list(self.paused.items()):
+            until_s = engine.held_until()
+            if until_s < end_s:
+                fall_silent(bench.trace, robot, until_s)
             self._resume(robot, bench)
 
     def report(self) -> list[list[object]]:

@@ -36,7 +36,7 @@ from agent.latency import Histogram
 from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.process import HEARTBEAT_PERIOD_S
 from netem.faults import loss_kinds_text
-from rolecast.sim.trace import Trace, exclusive_overlaps
+from rolecast.sim.trace import LOST, Trace, exclusive_overlaps, fall_silent
 from rolecast.tasks.base import Binding, RunOptions
 from wire.guard import drops_from
 from wire.messages import Event
@@ -300,9 +300,6 @@ def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str
     }
 
 
-LOST = "Lost"
-
-
 def _end_the_gone(trace: Trace, gone_at_s: Mapping[int, float]) -> None:
     """A robot whose process died holds no role after it died: it moves to "Lost" then.
 
@@ -319,9 +316,6 @@ def _end_the_gone(trace: Trace, gone_at_s: Mapping[int, float]) -> None:
     trace.transitions.sort(key=lambda t: (t.t_s, t.robot))  # stable: keeps each robot's order
 
 
-SILENT = "Silent"
-
-
 def _end_the_silent(
     trace: Trace, answered_at_s: Mapping[int, float], lease_s: float, end_s: float
 ) -> None:
@@ -335,17 +329,8 @@ def _end_the_silent(
     for robot, answered_s in sorted(answered_at_s.items()):
         until_s = answered_s + lease_s
         later = [t for t in trace.transitions if t.robot == robot and t.t_s > answered_s]
-        if until_s >= end_s or later:
-            continue
-        mode = trace.initial.get(robot, SILENT)
-        for t in trace.transitions:
-            if t.robot == robot:
-                mode = t.target
-        if mode in (LOST, SILENT):
-            continue
-        quiet = Transition(until_s, robot, mode, SILENT, EdgeKind.REALLOCATION, "lease ended")
-        trace.transitions.append(quiet)
-    trace.transitions.sort(key=lambda t: (t.t_s, t.robot))
+        if until_s < end_s and not later:
+            fall_silent(trace, robot, until_s)
 
 
 def _lease_of(replicas: Mapping[int, RoleEngine], opts: RunOptions) -> float:
