@@ -232,6 +232,8 @@ class RoleEngine:
         self._view = View(robot, params or {}, Random(seed))
         self._view.vars = MappingProxyType(self._vars)
         self._view.peers = MappingProxyType(self._peers)
+        self._gone: dict[int, State] = {}  # a forgotten peer's last State, till heard again
+        self._view.gone = MappingProxyType(self._gone)
         start = initial or automaton.initial
         if start not in automaton.modes:
             raise AutomatonError(f"robot {robot}: unknown initial mode {start!r}")
@@ -296,8 +298,12 @@ class RoleEngine:
     def forget_peer(self, robot: int, *, dead: bool = True) -> None:
         """Drop a peer's estimate: it died (its States still in flight are ignored until
         ``peer_back``), or with dead=False it is no longer heard (a later State of it is
-        taken afresh, and it counts for the lease again)."""
-        self._peers.pop(robot, None)
+        taken afresh, and it counts for the lease again). Its last State stays in
+        ``view.gone`` until it is heard again: what it last said (an heir it named, say)
+        still counts when the team reacts to its loss."""
+        state = self._peers.pop(robot, None)
+        if state is not None:
+            self._gone[robot] = state
         if robot in self.peers:
             (self._dead if dead else self._unheard).add(robot)
 
@@ -401,6 +407,8 @@ class RoleEngine:
                 known = self._peers.get(msg.sender)
                 if known is None or msg.seq > known.seq:  # reordered broadcasts are stale
                     self._peers[msg.sender] = msg
+                    if self._gone:
+                        self._gone.pop(msg.sender, None)
                     if self.lease_s is not None and self._exclusive:
                         self._heard_from(msg)
             elif type(msg) is Ack:

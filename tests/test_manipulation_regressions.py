@@ -170,7 +170,9 @@ CHAOS = {
 }
 
 
-SAFE_ONLY = {  # safe now, not all finishing: (1, 90), (2, 60) time out fault-free; (4, 6954) exempt
+SAFE_ONLY = {  # safe now, not all finishing: (1, 90), (2, 60) time out fault-free; (4, 6954),
+    # (15, 852) exempt
+    (15, 852): "a resigner killed just after giving the lead: a follower led beside its heir",
     (4, 6954): "survivors that disagreed on who had docked both took the lead (k = 3 left 2)",
     (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
     (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
@@ -241,3 +243,23 @@ def test_a_loss_the_lost_leader_came_back_from_elects_nobody() -> None:
     lapsed = State(1, 9, 23.4, FOLLOW, 1, data={"lapsed": True})
     view.peers = {**view.peers, 1: lapsed}  # heard again before the loss was handled
     assert not failover._elect_me(view) and not failover._elect_other(view)
+
+
+def test_the_heir_a_lost_resigner_named_is_the_one_elected() -> None:
+    """Chaos `--replay 15:852`: robot 1 gave the lead away naming robot 3 and was killed;
+    robot 3 took the lead by the arm, but its States were lost, and robot 2, the lowest
+    survivor, elected itself beside it. The lost robot's last State names the heir: the heir
+    is elected, the others are not; a naming older than a term heard since counts no more."""
+    gave = State(1, 9, 6.5, FOLLOW, 2, data={"heir": 3, "heir_for": "resign"})
+    lost = Event(1, 1, 6.8, 0, failover.PEER_LOST, data={"peer": 1, "reason": "killed"})
+    views = {r: _follower(r, {p: _state(p, FOLLOW, 1) for p in (2, 3) if p != r}) for r in (2, 3)}
+    for view in views.values():
+        view.gone, view.msg = {1: gave}, lost
+    assert failover.named_heir(views[2]) == failover.named_heir(views[3]) == 3
+    assert not failover._elect_me(views[2]) and failover._elect_other(views[2])
+    assert failover._elect_me(views[3])
+    views[2].peers = {3: _state(3, FOLLOW, 3)}  # a later term than the naming's
+    assert failover.named_heir(views[2]) is None and failover._elect_me(views[2])
+    views[2].peers, views[2].gone = {4: _state(4, FOLLOW, 1)}, {1: gave, 3: _state(3, LEAD, 2)}
+    assert failover.named_heir(views[2]) is None  # the heir is lost too: the lowest survivor
+    assert failover._elect_me(views[2])

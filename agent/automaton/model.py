@@ -79,6 +79,7 @@ class View:
     __slots__ = (
         "cmd",
         "dt_s",
+        "gone",
         "lease_valid",
         "msg",
         "now_s",
@@ -100,6 +101,7 @@ class View:
         self.vars: Mapping[str, Value] = MappingProxyType({})
         self.msg: Event | None = None
         self.peers: Mapping[int, State] = MappingProxyType({})
+        self.gone: Mapping[int, State] = MappingProxyType({})  # a lost peer's last State
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
 

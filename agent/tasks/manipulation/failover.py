@@ -8,9 +8,11 @@ to it, and nothing else changes in the task:
 
 * The lead is *gone* when no surviving peer's latest broadcast says ``Lead`` or ``Wait`` (a
   robot in Wait may still confirm its offer, so it still holds the lead). A follower (or a
-  robot in Accept) that learns of a loss while the lead is gone takes Lead if it has the
-  lowest id among the survivors it knows (itself and the peers whose state it still holds),
-  with a term above every term it has seen; the others keep (or go back to) Follow. While a
+  robot in Accept) that learns of a loss while the lead is gone takes Lead if it is the
+  heir the lost robot named as it gave the lead away (its last State, kept in ``view.gone``),
+  or, with no such heir surviving, if it has the lowest id among the survivors it knows
+  (itself and the peers whose state it still holds), with a term above every term it has
+  seen; the others keep (or go back to) Follow. While a
   surviving peer is still Docked (a first leader may yet come of it, `lead_pending`), a loss
   elects nobody at once; the election is then due (``elect_due``) and takes place as soon as
   nobody is pending and still nobody holds the lead (``leader_lost_later``; a leader heard
@@ -74,10 +76,35 @@ def docked_distances(view: View) -> dict[int, float]:
     return {int(flat[i]): float(flat[i + 1]) for i in range(0, len(flat), 2)}
 
 
-def lowest_survivor(view: View) -> bool:
-    """This robot has the lowest id among the survivors it knows of (a rule that needs no
+def named_heir(view: View) -> int | None:
+    """The heir a lost robot named as it gave the lead away, if the lead was passing to it.
+
+    The lost robot's last State (``view.gone``) is in Wait or Follow and names an heir; no
+    robot this one knows of, lost or heard, has a higher term (a later holder's naming, or
+    the heir's own lead, would carry one); and the heir survives. The heir may already lead
+    unheard: it takes the lead by the arm, and its States may be lost (`--replay 15:852`: a
+    resigner killed just after giving the lead; a follower that had heard the naming but
+    not the heir's lead elected itself, the lowest survivor, beside the heir).
+    """
+    named = [s for s in view.gone.values() if s.role != LEAD and int(s.data.get("heir", -1)) >= 0]
+    if not named:
+        return None
+    last = max(named, key=lambda s: (s.term, s.role == WAIT))
+    heir = int(last.data["heir"])
+    terms = [view.int_var("term"), *(s.term for s in view.peers.values())]
+    if last.term < max(terms) or (heir != view.robot and heir not in view.peers):
+        return None
+    return heir
+
+
+def successor(view: View) -> bool:
+    """This robot is the one to take the lead that is gone: the heir the lost robot named
+    (`named_heir`), else the lowest id among the survivors it knows of (a rule that needs no
     more knowledge than who survives: robots that missed a teammate's docked report, say
     while it was cut off, would disagree on who is best placed)."""
+    heir = named_heir(view)
+    if heir is not None:
+        return heir == view.robot
     return view.robot <= min(view.peers, default=view.robot)  # the lost one: see `lead_gone`
 
 
@@ -103,14 +130,14 @@ def lead_pending(view: View) -> bool:
 def _elect_me(view: View) -> bool:
     return (
         lead_gone(view)
-        and lowest_survivor(view)
+        and successor(view)
         and not _handing_over(view)
         and not lead_pending(view)
     )
 
 
 def _elect_other(view: View) -> bool:
-    return lead_gone(view) and not lowest_survivor(view)
+    return lead_gone(view) and not successor(view)
 
 
 def _note_due(view: View) -> Mapping[str, Value]:
