@@ -361,6 +361,9 @@ class RoleEngine:
             self._receive_self(step)
         if self.lease_s is not None and self._exclusive:  # nothing to hold without them
             self._check_lease(now_s, previous_s)
+        pending = self.reliable.pending_count()
+        if pending or view.awaiting:
+            view.awaiting = self.reliable.pending_names() if pending else frozenset()
         taken = self._discrete(step)
         if self._plan.invariants:
             self._check_invariants(taken, step)

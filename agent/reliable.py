@@ -186,6 +186,10 @@ class ReliableChannel:
         """Return how many sent events still await an ack."""
         return len(self._pending)
 
+    def pending_names(self) -> frozenset[tuple[str, int]]:
+        """(name, dest) of every sent event still awaiting its ack."""
+        return frozenset((e.event.name, dest) for (dest, _), e in self._pending.items())
+
     def is_pending(self, dest: int, rseq: int) -> bool:
         """True while the event (dest, rseq) is being retransmitted."""
         return (dest, rseq) in self._pending

@@ -77,6 +77,7 @@ class View:
     """
 
     __slots__ = (
+        "awaiting",
         "cmd",
         "dt_s",
         "gone",
@@ -102,6 +103,8 @@ class View:
         self.msg: Event | None = None
         self.peers: Mapping[int, State] = MappingProxyType({})
         self.gone: Mapping[int, State] = MappingProxyType({})  # a lost peer's last State
+        # (name, dest) of each reliable message this robot sent that awaits its ack
+        self.awaiting: frozenset[tuple[str, int]] = frozenset()
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
 

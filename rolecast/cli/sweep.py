@@ -41,6 +41,7 @@ from rolecast.experiments.tau_rows import (
     kinds_present,
     runs_per_tau,
 )
+from rolecast.tasks.manipulation import HANDOVERS
 from rolecast.tasks.search_deadlock import KINDS
 from scenarios import ScenarioError, load_scenario
 
@@ -115,26 +116,43 @@ def loss(
         help="Message kinds lost: some of events,acks,states (default: the paper's, "
         "events,acks). Repeatable: one pair of series per value.",
     ),
+    handovers: list[str] = typer.Option(
+        [HANDOVERS[0]],
+        "--handover",
+        help="Explicit hand-over: confirm (request, offer, accept, confirm) or pass (the "
+        "paper's: one message passes the lead). Repeatable: one explicit series per value.",
+    ),
 ) -> None:
     """Completion time versus message loss, explicit and implicit (paper Fig. 9)."""
     values = _check(scenario, "--rates", rates, 0.0, 1.0)
     variants = list(dict.fromkeys(loss_kinds_text(loss_kinds(text)) for text in kinds))
+    for h in handovers:
+        if h not in HANDOVERS:
+            fail(f"--handover: must be one of {', '.join(HANDOVERS)}, not {h!r}", EXIT_BAD_INPUT)
+    ways = [("explicit", h) for h in dict.fromkeys(handovers)] + [("implicit", "")]
     todo = [
         Job(
-            (("comm", comm), ("loss_kinds", lost), ("loss", f"{rate:g}"), ("seed", str(seed))),
+            (
+                ("comm", comm),
+                ("handover", h),
+                ("loss_kinds", lost),
+                ("loss", f"{rate:g}"),
+                ("seed", str(seed)),
+            ),
             str(scenario),
             seed,
             loss_p=rate,
             comm=comm,
+            params={"handover": h} if h else {},
             loss_kinds=loss_kinds(lost),
         )
         for lost in variants
-        for comm in ("explicit", "implicit")
+        for comm, h in ways
         for rate in values
         for seed in range(1, runs + 1)
     ]
     rows = _run(todo, out, _executor(jobs, scheduler))
-    series, styles = _loss_series(rows, variants)
+    series, styles = _loss_series(rows, variants, len(ways) > 2)
     png = series_plot(
         series,
         out / "completion_vs_loss.png",
@@ -148,22 +166,31 @@ def loss(
 
 
 def _loss_series(
-    rows: list[dict[str, str]], variants: list[str]
+    rows: list[dict[str, str]], variants: list[str], by_handover: bool = False
 ) -> tuple[dict[str, dict[float, list[float]]], dict[str, dict[str, str]]]:
-    """Completion times by comm mode (and lost kinds, if more than one variant), of the
-    variants asked for; a line style per series (the first variant solid, others dashed)."""
+    """Completion times by comm mode (and lost kinds, if more than one variant; and the
+    explicit hand-over, if by_handover), of the variants asked for; a line style per series
+    (the first variant solid, others dashed; a pass hand-over dotted)."""
     series: dict[str, dict[float, list[float]]] = {}
     styles: dict[str, dict[str, str]] = {}
     for i, lost in enumerate(variants):
-        mine = [row for row in rows if row.get("loss_kinds") == lost]
+        mine = [_way(row, by_handover) for row in rows if row.get("loss_kinds") == lost]
         times = _by(mine, "comm", "loss", "sim_time_s", only_completed=True)
         for comm, by_x in sorted(times.items()):
             name = comm if len(variants) == 1 else f"{comm} ({lost.replace(',', ', ')} lost)"
             series[name] = by_x
-            styles[name] = {"linestyle": "-" if i == 0 else "--"}
+            dotted = comm.endswith(", pass")
+            styles[name] = {"linestyle": ":" if dotted else "-" if i == 0 else "--"}
             if comm in SERIES_COLORS:
                 styles[name]["color"] = SERIES_COLORS[comm]
     return series, styles
+
+
+def _way(row: dict[str, str], by_handover: bool) -> dict[str, str]:
+    """The row with its explicit hand-over named in its comm column, if by_handover."""
+    if by_handover and row.get("handover"):
+        return {**row, "comm": f"{row['comm']}, {row['handover']}"}
+    return row
 
 
 def _by(

@@ -65,6 +65,7 @@ MESSAGE_COLORS = {
     "request": 0x8E44ADFF,
     "accept": 0x27AE60FF,
     "confirm": 0x2E86C1FF,
+    "grant": 0x1ABC9CFF,
     "pass": 0x95A5A6FF,
     "decline": 0xC0392BFF,
     "docked": 0x16A085FF,

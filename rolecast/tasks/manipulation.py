@@ -64,10 +64,15 @@ def dock_points(sc: Scenario, obj: CarriedObject) -> dict[int, Point]:
     return out
 
 
+# Explicit hand-overs: "confirm" (offer, accept, confirm; a request before the offer), the
+# default, or "pass" (one message passes the lead: the paper's §5.1; see the README).
+HANDOVERS = ("confirm", "pass")
+
 # The task's parameters a scenario may set: the named choices, the object, the tunables.
 CHOICES: Mapping[str, tuple[str, ...]] = {
     "comm": ("explicit", "implicit"),
     "dock_order": ("together", "turn"),
+    "handover": HANDOVERS,
     "start": ("dock", "transport"),
 }
 

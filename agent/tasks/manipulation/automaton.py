@@ -74,7 +74,7 @@ from wire.messages import BROADCAST, Scalar
 
 NAME = "manipulation"
 A, R, X, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.EXCHANGE, EdgeKind.SELF
-EXCHANGE_MESSAGES = ("request", "offer", "accept", "pass", "confirm", "decline")
+EXCHANGE_MESSAGES = ("request", "offer", "accept", "pass", "confirm", "decline", "grant")
 
 
 def _msg_term(view: View) -> int:
@@ -89,6 +89,12 @@ def _sender(view: View) -> int:
 
 def _explicit(view: View) -> bool:
     return bool(f.p(view, "comm") != "implicit")
+
+
+def _passing(view: View) -> bool:
+    """Explicit hand-overs pass the lead in one message (``handover = "pass"``, the paper's
+    §5.1: the leader "sends another message passing the leadership")."""
+    return _explicit(view) and view.params.get("handover") == "pass"
 
 
 def _others(view: View) -> int:
@@ -197,12 +203,16 @@ def _first_follower(view: View) -> Mapping[str, Value]:
 
 
 def _offer(view: View, reason: str, dest: int) -> list[Outgoing]:
-    """Offer term t+1 to `dest` (explicit communication only): why, and the leader's heading."""
+    """Offer term t+1 to `dest` (explicit communication only): why, and the leader's heading.
+    Passing (``handover = "pass"``) it is a grant of the lead to one robot instead: to the
+    heir this robot named when it is offered to all."""
     if not _explicit(view):
         return []
     term = view.int_var("term") + 1
     theta = f.obs_of(view).pose[2]
     data: dict[str, Scalar] = {"reason": reason, "hx": math.cos(theta), "hy": math.sin(theta)}
+    if _passing(view):
+        return [Outgoing("grant", view.int_var("heir"), term, data, reliable=True)]
     return [Outgoing("offer", dest, term, data, reliable=True)]
 
 
@@ -224,6 +234,15 @@ def _offered(view: View, n_offer: int) -> dict[str, Value]:
 
 def _offered_one(view: View) -> Mapping[str, Value]:
     return {**_offered(view, 1), "heir": _sender(view), "heir_for": "request"}
+
+
+def _grant_delivered(view: View) -> bool:
+    """The grant this robot passed the lead with is acknowledged: its heir holds the lead."""
+    return _passing(view) and ("grant", view.int_var("heir")) not in view.awaiting
+
+
+def _grant_done(view: View) -> Mapping[str, Value]:
+    return {"term": view.int_var("offered")}
 
 
 def _request_for_my_term(view: View) -> bool:
@@ -397,15 +416,39 @@ LEAD_REASON = {"request": "request", "resign": "backup", "return": "goal"}
 
 
 def _take_lead(view: View) -> Mapping[str, Value]:
-    reason = LEAD_REASON.get(str(view.vars["offer_reason"]), "goal")
-    assign: dict[str, Value] = {
-        "term": view.int_var("offered"),
-        "prev": _sender(view),
-        "lapsed": False,
-    }
-    if view.vars["offer_reason"] == "return":
+    return _lead_taken(view, str(view.vars["offer_reason"]), view.int_var("offered"))
+
+
+def _lead_taken(view: View, why: str, term: int) -> Mapping[str, Value]:
+    """Leading term `term`, handed over by the message's sender for reason `why`."""
+    assign: dict[str, Value] = {"term": term, "prev": _sender(view), "lapsed": False}
+    if why == "return":
         assign.update(since_return_s=0.0, resigned=False)
-    return {**assign, "reason": reason}
+    return {**assign, "reason": LEAD_REASON.get(why, "goal")}
+
+
+def _granted(view: View) -> bool:
+    """A grant of a term newer than any this robot knows of, with nobody but its sender
+    holding the lead (as `_confirmed_too_late` judges a confirm).
+
+    A grant that reaches its heir after the heir was counted lost is stale: its sender took
+    the lead back with the granted term (`failover`), so the heir, which leads again only once
+    its lease runs, i.e. once it holds a State the sender sent after hearing it again, finds
+    that term taken (a paused heir otherwise led beside the sender: `tests/test_handover.py`).
+    """
+    sender = _sender(view)
+    others = (s for r, s in view.peers.items() if r != sender)
+    fresh = _msg_term(view) > max(view.int_var("term"), _peer_term(view))
+    return fresh and not any(manip_failover.holds_lead(s) for s in others)
+
+
+def _granted_too_late(view: View) -> bool:
+    return _newer_offer(view) and not _granted(view)
+
+
+def _take_grant(view: View) -> Mapping[str, Value]:
+    assert view.msg is not None
+    return _lead_taken(view, str(view.msg.data.get("reason", "return")), _msg_term(view))
 
 
 def _want_request(view: View) -> bool:
@@ -551,7 +594,7 @@ def _dock_edges() -> list[Edge]:
 
 
 def _lead_edges() -> list[Edge]:
-    offer = ("offer",)
+    offer = ("offer", "grant")
     return [
         Edge(LEAD, WAIT, X, priority=3, guard=_request_for_my_term, receive="request",
              reset=_offered_one, send=_offer_requester, emits=offer, name="grant_request"),
@@ -565,6 +608,7 @@ def _lead_edges() -> list[Edge]:
              name="backup_over_alone"),
         Edge(LEAD, LEAD, S, priority=10, guard=_stale_request, receive="request",
              name="stale_request"),
+        Edge(LEAD, LEAD, S, priority=5, receive="grant", name="grant_to_leader"),
         *_late_messages(LEAD, accept=(11, "decline_late"), late_pass=(12, "late_pass_lead"),
                         offer=(13, "stale_offer_lead")),
     ]  # fmt: skip
@@ -579,6 +623,9 @@ def _wait_edges() -> list[Edge]:
              name="no_taker"),
         Edge(WAIT, FOLLOW, X, priority=1, guard=_implicit_wait_over, reset=_implicit_gave,
              name="implicit_gave"),
+        Edge(WAIT, FOLLOW, X, priority=5, guard=_grant_delivered, reset=_grant_done,
+             name="granted"),
+        Edge(WAIT, WAIT, S, priority=6, receive="grant", name="grant_while_waiting"),
         Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
              name="passed"),
         Edge(WAIT, WAIT, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
@@ -603,6 +650,11 @@ def _follow_edges() -> list[Edge]:
         *_late_messages(FOLLOW, offer=(11, "stale_offer"), accept=(12, "decline_late_follow"),
                         late_pass=(13, "late_pass")),
         Edge(FOLLOW, FOLLOW, S, priority=14, receive="request", name="request_to_follower"),
+        Edge(FOLLOW, FOLLOW, S, priority=8, guard=_granted_too_late, receive="grant",
+             name="granted_too_late"),
+        Edge(FOLLOW, LEAD, X, priority=7, guard=_granted, receive="grant", reset=_take_grant,
+             name="take_grant"),
+        Edge(FOLLOW, FOLLOW, S, priority=6, guard=_stale, receive="grant", name="stale_grant"),
     ]  # fmt: skip
 
 
@@ -615,6 +667,7 @@ def _accept_edges() -> list[Edge]:
         Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),
         Edge(ACCEPT, ACCEPT, S, priority=10, guard=_stale, receive="offer",
              name="stale_offer_accept"),
+        Edge(ACCEPT, ACCEPT, S, priority=12, receive="grant", name="grant_while_accepting"),
     ]  # fmt: skip
 
 

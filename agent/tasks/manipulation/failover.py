@@ -193,9 +193,18 @@ def _taker_lost(view: View) -> bool:
     loss was the last answer awaited; with implicit, none is awaited and only the named heir
     takes over by the arm, so only the heir's loss ends the wait (any other, counted as a
     pass, would bring this robot back to Lead beside the heir taking over)."""
-    if view.params.get("comm") == "implicit":
+    if view.params.get("comm") == "implicit" or view.params.get("handover") == "pass":
         return _lost(view) == view.int_var("heir")
     return view.int_var("n_pass") + 1 >= view.int_var("n_offer")
+
+
+def _lead_again(view: View) -> Mapping[str, Value]:
+    """Back in Lead after the taker's loss: passing the lead (``handover = "pass"``), with the
+    term it granted, so that the grant, if it still arrives, is stale (`automaton._granted`);
+    otherwise with the term it had (it confirmed nobody)."""
+    if view.params.get("handover") == "pass" and view.params.get("comm") != "implicit":
+        return {"term": view.int_var("offered")}
+    return {}
 
 
 def _not_taker_lost(view: View) -> bool:
@@ -260,7 +269,8 @@ def edges() -> list[Edge]:
         Edge(LEAD, FOLLOW, R, priority=4, guard=_outranked, reset=_outranking_term,
              name="step_down"),
         Edge(LEAD, LEAD, S, priority=14, receive=lost, name="peer_lost_lead"),
-        Edge(WAIT, LEAD, R, priority=4, guard=_taker_lost, receive=lost, name="taker_lost"),
+        Edge(WAIT, LEAD, R, priority=4, guard=_taker_lost, receive=lost, reset=_lead_again,
+             name="taker_lost"),
         Edge(LEAD, FOLLOW, R, priority=20, guard=lease_lapsed, reset=_lapsed,
              name="lease_lapsed"),
         Edge(FOLLOW, LEAD, R, priority=5, guard=_lease_back, reset=_claim_dropped,
