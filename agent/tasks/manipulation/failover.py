@@ -129,10 +129,7 @@ def lead_pending(view: View) -> bool:
 
 def _elect_me(view: View) -> bool:
     return (
-        lead_gone(view)
-        and successor(view)
-        and not _handing_over(view)
-        and not lead_pending(view)
+        lead_gone(view) and successor(view) and not _handing_over(view) and not lead_pending(view)
     )
 
 
