@@ -237,12 +237,25 @@ def _offered_one(view: View) -> Mapping[str, Value]:
 
 
 def _grant_delivered(view: View) -> bool:
-    """The grant this robot passed the lead with is acknowledged: its heir holds the lead."""
-    return _passing(view) and ("grant", view.int_var("heir")) not in view.awaiting
+    """The grant this robot passed the lead with is acknowledged, or its heir is heard to lead
+    the granted term (the ack lost: waiting on for it, this robot stood still while the
+    formation backed up, and resigned again for good at 90% loss)."""
+    if not _passing(view):
+        return False
+    heir, term = view.int_var("heir"), view.int_var("offered")
+    if ("grant", heir) not in view.awaiting:
+        return True
+    state = view.peers.get(heir)
+    return state is not None and state.role == LEAD and state.term >= term
 
 
 def _grant_done(view: View) -> Mapping[str, Value]:
     return {"term": view.int_var("offered")}
+
+
+# A robot still waiting for its grant's ack may be granted the lead back (the ack lost, the
+# heir led and returned it): the newer grant says the heir held the first, and it is taken as
+# a follower takes one (``granted_back``); ignored, both waited on each other for good.
 
 
 def _request_for_my_term(view: View) -> bool:
@@ -442,6 +455,10 @@ def _granted(view: View) -> bool:
     return fresh and not any(manip_failover.holds_lead(s) for s in others)
 
 
+def _not_granted(view: View) -> bool:
+    return not _granted(view)
+
+
 def _granted_too_late(view: View) -> bool:
     return _newer_offer(view) and not _granted(view)
 
@@ -625,7 +642,10 @@ def _wait_edges() -> list[Edge]:
              name="implicit_gave"),
         Edge(WAIT, FOLLOW, X, priority=5, guard=_grant_delivered, reset=_grant_done,
              name="granted"),
-        Edge(WAIT, WAIT, S, priority=6, receive="grant", name="grant_while_waiting"),
+        Edge(WAIT, LEAD, X, priority=7, guard=_granted, receive="grant", reset=_take_grant,
+             name="granted_back"),
+        Edge(WAIT, WAIT, S, priority=6, guard=_not_granted, receive="grant",
+             name="grant_while_waiting"),
         Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
              name="passed"),
         Edge(WAIT, WAIT, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
