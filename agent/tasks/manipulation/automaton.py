@@ -237,16 +237,15 @@ def _offered_one(view: View) -> Mapping[str, Value]:
 
 
 def _grant_delivered(view: View) -> bool:
-    """The grant this robot passed the lead with is acknowledged, or its heir is heard to lead
-    the granted term (the ack lost: waiting on for it, this robot stood still while the
-    formation backed up, and resigned again for good at 90% loss)."""
+    """The heir this robot passed the lead to is heard to lead the granted term.
+
+    Not the grant's ack: the ack says the grant arrived, not that it was taken (an heir that
+    finds it stale refuses it with a ``pass``, `_granted`); gone to Follow on the ack, the
+    leader left a team that nobody led (chaos seed 17, run 74, with the pass hand-over)."""
     if not _passing(view):
         return False
-    heir, term = view.int_var("heir"), view.int_var("offered")
-    if ("grant", heir) not in view.awaiting:
-        return True
-    state = view.peers.get(heir)
-    return state is not None and state.role == LEAD and state.term >= term
+    state = view.peers.get(view.int_var("heir"))
+    return state is not None and state.role == LEAD and state.term >= view.int_var("offered")
 
 
 def _grant_done(view: View) -> Mapping[str, Value]:
@@ -319,7 +318,7 @@ def _resigning(view: View) -> Mapping[str, Value]:
     heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta), view.peers)
     # Offered to all, answered by those still heard from: a teammate that died (forgotten by
     # the failure detector) will never answer, and the leader would wait for it for good.
-    answers = max(1, len(view.peers))
+    answers = 1 if _passing(view) else max(1, len(view.peers))  # passing: the heir alone
     return {**_offered(view, answers), **_gave_up(view), "heir": heir, "heir_for": "resign"}
 
 
@@ -459,8 +458,7 @@ def _not_granted(view: View) -> bool:
     return not _granted(view)
 
 
-def _granted_too_late(view: View) -> bool:
-    return _newer_offer(view) and not _granted(view)
+_refuse = _reply("pass")  # a grant not taken: its sender, waiting for a taker, leads on
 
 
 def _take_grant(view: View) -> Mapping[str, Value]:
@@ -625,7 +623,8 @@ def _lead_edges() -> list[Edge]:
              name="backup_over_alone"),
         Edge(LEAD, LEAD, S, priority=10, guard=_stale_request, receive="request",
              name="stale_request"),
-        Edge(LEAD, LEAD, S, priority=5, receive="grant", name="grant_to_leader"),
+        Edge(LEAD, LEAD, S, priority=5, receive="grant", send=_refuse, emits=("pass",),
+             name="grant_to_leader"),
         *_late_messages(LEAD, accept=(11, "decline_late"), late_pass=(12, "late_pass_lead"),
                         offer=(13, "stale_offer_lead")),
     ]  # fmt: skip
@@ -644,8 +643,8 @@ def _wait_edges() -> list[Edge]:
              name="granted"),
         Edge(WAIT, LEAD, X, priority=7, guard=_granted, receive="grant", reset=_take_grant,
              name="granted_back"),
-        Edge(WAIT, WAIT, S, priority=6, guard=_not_granted, receive="grant",
-             name="grant_while_waiting"),
+        Edge(WAIT, WAIT, S, priority=6, guard=_not_granted, receive="grant", send=_refuse,
+             emits=("pass",), name="grant_while_waiting"),
         Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
              name="passed"),
         Edge(WAIT, WAIT, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
@@ -670,11 +669,10 @@ def _follow_edges() -> list[Edge]:
         *_late_messages(FOLLOW, offer=(11, "stale_offer"), accept=(12, "decline_late_follow"),
                         late_pass=(13, "late_pass")),
         Edge(FOLLOW, FOLLOW, S, priority=14, receive="request", name="request_to_follower"),
-        Edge(FOLLOW, FOLLOW, S, priority=8, guard=_granted_too_late, receive="grant",
-             name="granted_too_late"),
+        Edge(FOLLOW, FOLLOW, S, priority=8, guard=_not_granted, receive="grant", send=_refuse,
+             emits=("pass",), name="granted_too_late"),
         Edge(FOLLOW, LEAD, X, priority=7, guard=_granted, receive="grant", reset=_take_grant,
              name="take_grant"),
-        Edge(FOLLOW, FOLLOW, S, priority=6, guard=_stale, receive="grant", name="stale_grant"),
     ]  # fmt: skip
 
 
@@ -687,7 +685,8 @@ def _accept_edges() -> list[Edge]:
         Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),
         Edge(ACCEPT, ACCEPT, S, priority=10, guard=_stale, receive="offer",
              name="stale_offer_accept"),
-        Edge(ACCEPT, ACCEPT, S, priority=12, receive="grant", name="grant_while_accepting"),
+        Edge(ACCEPT, ACCEPT, S, priority=12, receive="grant", send=_refuse, emits=("pass",),
+             name="grant_while_accepting"),
     ]  # fmt: skip
 
 
