@@ -237,24 +237,20 @@ def _offered_one(view: View) -> Mapping[str, Value]:
 
 
 def _grant_delivered(view: View) -> bool:
-    """The heir this robot passed the lead to is heard to lead the granted term.
+    """A peer is heard with the granted term or a later one: the heir took the grant (only
+    it can take that term; later ones descend from it), or the team moved on without this
+    robot, which was not heard (an election's term).
 
     Not the grant's ack: the ack says the grant arrived, not that it was taken (an heir that
     finds it stale refuses it with a ``pass``, `_granted`); gone to Follow on the ack, the
-    leader left a team that nobody led (chaos seed 17, run 74, with the pass hand-over)."""
-    if not _passing(view):
-        return False
-    state = view.peers.get(view.int_var("heir"))
-    return state is not None and state.role == LEAD and state.term >= view.int_var("offered")
+    leader left a team that nobody led (chaos seed 17, run 74, with the pass hand-over). Nor
+    the heir in Lead only: cut off as the heir passed the lead on, the robot waited on for good
+    and held up the next hand-over (run 343)."""
+    return _passing(view) and _peer_term(view) >= view.int_var("offered")
 
 
 def _grant_done(view: View) -> Mapping[str, Value]:
     return {"term": view.int_var("offered")}
-
-
-# A robot still waiting for its grant's ack may be granted the lead back (the ack lost, the
-# heir led and returned it): the newer grant says the heir held the first, and it is taken as
-# a follower takes one (``granted_back``); ignored, both waited on each other for good.
 
 
 def _request_for_my_term(view: View) -> bool:
@@ -356,11 +352,33 @@ def _count_pass(view: View) -> Mapping[str, Value]:
 
 
 def _last_pass(view: View) -> bool:
-    return _accept_matches(view) and view.int_var("n_pass") + 1 >= view.int_var("n_offer")
+    """Every robot offered the lead passed (passing: the heir refused the grant), and, passing,
+    nobody else is known to hold the lead or a term as new as the one granted."""
+    last = _accept_matches(view) and view.int_var("n_pass") + 1 >= view.int_var("n_offer")
+    return last and not (_passing(view) and _led_elsewhere(view))
+
+
+def _led_elsewhere(view: View) -> bool:
+    """A peer holds the lead, or a term at least the one this robot offered: an heir refused
+    its grant because the team has a newer leader (elected while this robot was not heard);
+    leading on, it would lead beside that one."""
+    offered, term = view.int_var("offered"), view.int_var("term")
+    return any(
+        (manip_failover.holds_lead(s) and s.term >= term) or s.term >= offered
+        for s in view.peers.values()
+    )
+
+
+def _refused_led(view: View) -> bool:
+    return _passing(view) and _accept_matches(view) and _led_elsewhere(view)
+
+
+def _follow_newer(view: View) -> Mapping[str, Value]:
+    return {"term": max(view.int_var("term"), _peer_term(view))}
 
 
 def _not_last_pass(view: View) -> bool:
-    return _accept_matches(view) and not _last_pass(view)
+    return _accept_matches(view) and view.int_var("n_pass") + 1 < view.int_var("n_offer")
 
 
 def _untaken(view: View) -> Mapping[str, Value]:
@@ -448,10 +466,11 @@ def _granted(view: View) -> bool:
     its lease runs, i.e. once it holds a State the sender sent after hearing it again, finds
     that term taken (a paused heir otherwise led beside the sender: `tests/test_handover.py`).
     """
-    sender = _sender(view)
+    sender, term = _sender(view), _msg_term(view)
     others = (s for r, s in view.peers.items() if r != sender)
-    fresh = _msg_term(view) > max(view.int_var("term"), _peer_term(view))
-    return fresh and not any(manip_failover.holds_lead(s) for s in others)
+    fresh = term > max(view.int_var("term"), _peer_term(view))
+    # a holder of a term older than the sender's gave the lead on since (it waits, unheard)
+    return fresh and not any(manip_failover.holds_lead(s) and s.term >= term - 1 for s in others)
 
 
 def _not_granted(view: View) -> bool:
@@ -641,8 +660,13 @@ def _wait_edges() -> list[Edge]:
              name="implicit_gave"),
         Edge(WAIT, FOLLOW, X, priority=5, guard=_grant_delivered, reset=_grant_done,
              name="granted"),
+        # Still waiting to hear its heir lead, a robot may be granted the lead back (the heir
+        # led unheard and returned it): taken as a follower takes it; ignored, both waited on
+        # each other for good (90% loss).
         Edge(WAIT, LEAD, X, priority=7, guard=_granted, receive="grant", reset=_take_grant,
              name="granted_back"),
+        Edge(WAIT, FOLLOW, X, priority=8, guard=_refused_led, receive="pass",
+             reset=_follow_newer, name="refused_led"),
         Edge(WAIT, WAIT, S, priority=6, guard=_not_granted, receive="grant", send=_refuse,
              emits=("pass",), name="grant_while_waiting"),
         Edge(WAIT, WAIT, S, priority=10, guard=_not_last_pass, receive="pass", reset=_count_pass,
