@@ -22,6 +22,15 @@ three reasons:
   the lead to all; the robot furthest back (the same for everyone) accepts, backs the
   formation up for ``backup_s``, then returns the lead.
 
+*Exchange by passing* (``handover = "pass"``, the paper's §5.1). The leader leaves Lead for
+Wait and sends one ``grant`` of term t+1 (reliably) to the robot it hands the lead to: the
+requester, the robot it took the lead from, or, resigning, the robot furthest back (the one
+that would accept an offer to all). That robot leads on the grant if no robot it knows holds a
+term as new, nor the lead (but for the sender); otherwise it refuses it with a ``pass``. The
+leader follows once a peer is heard with the granted term; refused, it leads on, or follows a
+newer leader. A leader whose heir is lost leads again with the granted term, so that a grant
+still in flight finds its term taken (`failover`).
+
 *Implicit communication.* No exchange message at all: the resigning leader enters Wait and
 moves backwards for ``back_s``; a follower whose arm feels the box pushed back takes the lead
 (backing up if the other resigned, else resuming towards the goal). A robot that just gave the
