@@ -162,6 +162,25 @@ def _leaf_plan(a: Automaton, chain: tuple[str, ...]) -> _Leaf:
     )
 
 
+_TRANSITION_SETTERS = tuple(
+    getattr(Transition, f.name).__set__ for f in dataclasses.fields(Transition)
+)
+
+
+def _transition(t_s: float, robot: int, source: str, target: str, edge: Edge) -> Transition:
+    """The record of taking `edge`, built without the frozen dataclass's per-field setattr
+    (a large team records thousands a tick); its fields are the engine's own, plainly valid."""
+    record: Transition = object.__new__(Transition)
+    s_t, s_robot, s_source, s_target, s_kind, s_reason = _TRANSITION_SETTERS
+    s_t(record, t_s)
+    s_robot(record, robot)
+    s_source(record, source)
+    s_target(record, target)
+    s_kind(record, edge.kind)
+    s_reason(record, edge.label)
+    return record
+
+
 _SET_SENDER, _SET_SEQ, _SET_T, _SET_U, _SET_GRASP = (
     getattr(Command, f.name).__set__ for f in dataclasses.fields(Command)
 )
@@ -349,10 +368,11 @@ class RoleEngine:
             self._injected.clear()
         # With nothing received, nothing pending and nothing in the mailbox, phases 2 and 3
         # have nothing to do: skipping them changes no output.
+        fresh: list[Event] = []  # events received this step, in order, after the mailbox's
         if inbox or self._mailbox or self.reliable.pending_count():
-            self._receive(now_s, inbox, step)
-        if self._mailbox:
-            self._receive_self(step)
+            self._receive(now_s, inbox, step, fresh)
+        if self._mailbox or fresh:
+            self._receive_self(now_s, fresh, step)
         if self.lease_s is not None and self._exclusive:  # nothing to hold without them
             self._check_lease(now_s, previous_s)
         taken = self._discrete(step)
@@ -391,11 +411,21 @@ class RoleEngine:
                 assert isinstance(value, int | float)
                 self._vars[var.name] = value + rate * dt_s
 
-    def _receive(self, now_s: float, inbox: Sequence[PeerMessage], step: _Step) -> None:
+    def _receive(
+        self, now_s: float, inbox: Sequence[PeerMessage], step: _Step, fresh: list[Event]
+    ) -> None:
+        robot = self.robot
         for msg in inbox:
-            if msg.sender == self.robot:
+            if msg.sender == robot:
                 continue
-            if type(msg) is State:
+            if type(msg) is Event:
+                # An unreliable event to this robot goes to the mailbox as it is: what the
+                # reliable layer does with it, without the call (a large team hears many).
+                if msg.rseq == 0 and (msg.dest == robot or msg.dest == BROADCAST):
+                    fresh.append(msg)
+                else:
+                    self._receive_event(now_s, msg, step, fresh)
+            elif type(msg) is State:
                 if msg.sender in self._dead:  # sent before it died: its estimate is gone
                     continue
                 known = self._peers.get(msg.sender)
@@ -403,24 +433,24 @@ class RoleEngine:
                     self._peers[msg.sender] = msg
                     if self.lease_s is not None and self._exclusive:
                         self._heard_from(msg)
-            elif type(msg) is Ack:
-                if msg.dest == self.robot:
-                    self.reliable.on_ack(now_s, msg)
-            elif type(msg) is Event:
-                self._receive_event(now_s, msg, step)
+            elif type(msg) is Ack and msg.dest == robot:
+                self.reliable.on_ack(now_s, msg)
         step.outbox.extend(self.reliable.poll(now_s))
         for lost in self.reliable.take_expired():
             step.events.append(EngineEvent(now_s, self.robot, "expired", lost.name))
-        self._expire_mail(now_s, step)
+        if self.mailbox_ttl_s < 0:  # what arrives now is past its time to live already
+            self._mailbox.extend(_Mail(event, now_s) for event in fresh)
+            fresh.clear()
+        self._expire_mail(now_s, step)  # what arrived now is within its time to live
 
-    def _receive_event(self, now_s: float, msg: Event, step: _Step) -> None:
+    def _receive_event(self, now_s: float, msg: Event, step: _Step, fresh: list[Event]) -> None:
         if msg.dest not in (self.robot, BROADCAST):
             return
         event, ack = self.reliable.on_event(now_s, msg)
         if ack is not None:
             step.outbox.append(ack)
         if event is not None:
-            self._mailbox.append(_Mail(event, now_s))
+            fresh.append(event)
 
     def _expire_mail(self, now_s: float, step: _Step) -> None:
         horizon = now_s - self.mailbox_ttl_s
@@ -507,25 +537,28 @@ class RoleEngine:
 
     # -- transitions -----------------------------------------------------------------------
 
-    def _receive_self(self, step: _Step) -> None:
-        kept: list[_Mail] = []  # one pass: a large team's mailbox holds many mails a step
-        for mail in self._mailbox:
-            edge = self._first_enabled(mail.event)
-            if edge is None:
-                kept.append(mail)
-            else:
-                self._fire(edge, step)  # a self-transition: it touches no mailbox
+    def _receive_self(self, now_s: float, fresh: list[Event], step: _Step) -> None:
+        """Offer the mailbox, then what arrived this step, to the self-transitions; what none
+        takes waits in the mailbox (one pass: a large team's mailbox holds many mails)."""
+        take = self._take_self
+        kept = [mail for mail in self._mailbox if not take(mail.event, step)]
+        kept += [_Mail(event, now_s) for event in fresh if not take(event, step)]
         self._mailbox = kept
         self._view.msg = None
 
-    def _first_enabled(self, msg: Event) -> Edge | None:
-        """The first self-transition of the active modes that receives msg and is enabled."""
+    def _take_self(self, event: Event, step: _Step) -> bool:
+        """Fire the first enabled self-transition that receives event, if any (none changes
+        the mode, so the plan holds for the whole pass)."""
+        edges = self._plan.self_receive.get(event.name)
+        if edges is None:
+            return False
         view = self._view
-        view.msg = msg
-        for edge in self._plan.self_receive.get(msg.name, ()):
+        view.msg = event
+        for edge in edges:
             if edge.guard is None or edge.guard(view):
-                return edge
-        return None
+                self._fire_self(edge, step)  # it touches no mailbox
+                return True
+        return False
 
     def _discrete(self, step: _Step) -> bool:
         view = self._view
@@ -557,15 +590,22 @@ class RoleEngine:
         view.msg = None
         return False
 
+    def _fire_self(self, edge: Edge, step: _Step) -> None:
+        """Take a self-transition: its reset and sends, and the record of it."""
+        self.counters["self_transitions"] += 1
+        if edge.reset is not None:
+            assign = edge.reset(self._view)
+            if assign:
+                self._assign(assign, edge.label)
+        if edge.send is not None:
+            self._send_all(edge, step)
+        leaf = self._leaf
+        step.transitions.append(_transition(self._view.now_s, self.robot, leaf, leaf, edge))
+
     def _fire(self, edge: Edge, step: _Step) -> None:
         a = self.automaton
         if edge.kind is EdgeKind.SELF:
-            self.counters["self_transitions"] += 1
-            self._apply_edge(edge, step)
-            leaf = self._leaf
-            step.transitions.append(
-                Transition(self._view.now_s, self.robot, leaf, leaf, edge.kind, edge.label)
-            )
+            self._fire_self(edge, step)
             return
         target_leaf = a.leaf_of(edge.target)
         target_chain = a.chain(target_leaf)
@@ -592,12 +632,16 @@ class RoleEngine:
         if edge.reset is not None:
             self._assign(edge.reset(self._view), edge.label)
         if edge.send is not None:
-            for out in edge.send(self._view):
-                if out.name not in edge.emits:
-                    raise AutomatonError(
-                        f"edge {edge.label!r}: sent {out.name!r}, not among emits {edge.emits}"
-                    )
-                self._send(out, step)
+            self._send_all(edge, step)
+
+    def _send_all(self, edge: Edge, step: _Step) -> None:
+        assert edge.send is not None
+        for out in edge.send(self._view):
+            if out.name not in edge.emits:
+                raise AutomatonError(
+                    f"edge {edge.label!r}: sent {out.name!r}, not among emits {edge.emits}"
+                )
+            self._send(out, step)
 
     def _run_action(self, action: Any, step: _Step) -> None:
         if action is None:

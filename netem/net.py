@@ -8,14 +8,16 @@ a robot does not change the streams of the links that already existed.
 
 ``receive_many`` takes one message to many receivers (a broadcast, in bench mode) in one call:
 the same links, draws and counters as ``receive`` once per receiver, without its per-call
-overhead, and with nothing drawn on perfect links.
+overhead, and with nothing drawn on perfect links. It keeps, per sender and kind, the links to
+the receivers it was last given (the same tuple, tick after tick, with an unlimited radio), so
+a broadcast over perfect links costs a counter update per link and nothing else.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable
-from dataclasses import replace
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import ClassVar, Protocol, TypeVar
 
 from netem.faults import NetemConfig
@@ -42,6 +44,16 @@ def link_seed(seed: int, src: int, dst: int, kind: str) -> int:
     return int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "big")
 
 
+@dataclass(slots=True)
+class _Fan:
+    """The links one sender's messages of one kind take to one set of receivers."""
+
+    receivers: Sequence[int]
+    links: list[Link | None]  # per receiver; None: the sender itself
+    perfect: bool  # every link perfect
+    counters: list[LinkCounters]  # the links' counters, in receiver order
+
+
 class Netem:
     """Applies a NetemConfig to messages as they arrive at each receiver."""
 
@@ -49,6 +61,7 @@ class Netem:
         self.config = config
         self.seed = seed
         self._links: dict[LinkKey, Link] = {}
+        self._fans: dict[tuple[int, str], _Fan] = {}  # the latest receivers of each sender
 
     def link(self, src: int, dst: int, kind: str) -> Link:
         """The link src -> dst for messages of `kind`, created on first use."""
@@ -72,28 +85,44 @@ class Netem:
         return [(t_s, msg) for t_s in times_s]
 
     def receive_many(
-        self, now_s: float, msg: PeerMessage, receivers: Iterable[int]
-    ) -> list[tuple[int, float]]:
-        """(dst, deliver_at_s) for each copy of msg that reaches each of `receivers`, in their
-        order; as ``receive`` for each in turn (loopback passes as is)."""
-        src, kind, links = msg.sender, msg.TYPE, self._links
-        out: list[tuple[int, float]] = []
-        for dst in receivers:
-            if dst == src:
-                out.append((dst, now_s))
-                continue
-            link = links.get((src, dst, kind))
-            if link is None:
-                link = self.link(src, dst, kind)
-            if link.perfect:
+        self, now_s: float, msg: PeerMessage, receivers: Sequence[int]
+    ) -> tuple[Sequence[int], list[tuple[int, float]]]:
+        """The copies of msg that reach each of `receivers`, as ``receive`` for each in turn
+        (loopback passes as is): the receivers it reaches at now_s, in their order, then
+        (dst, deliver_at_s) for each later copy, in the order ``receive`` gives them."""
+        src, kind = msg.sender, msg.TYPE
+        fan = self._fans.get((src, kind))
+        if fan is None or fan.receivers is not receivers:
+            fan = self._fans[(src, kind)] = self._fan(src, kind, receivers)
+        if fan.perfect:  # every link perfect: each copy arrives at once, nothing is drawn
+            for counters in fan.counters:
+                counters.sent += 1
+                counters.delivered += 1
+            return receivers, []
+        at_once: list[int] = []
+        later: list[tuple[int, float]] = []
+        for dst, link in zip(receivers, fan.links, strict=True):
+            if link is None:  # loopback
+                at_once.append(dst)
+            elif link.perfect:
                 counters = link.counters
                 counters.sent += 1
                 counters.delivered += 1
-                out.append((dst, now_s))
+                at_once.append(dst)
             else:
                 for t_s in link.receive(now_s):
-                    out.append((dst, t_s))
-        return out
+                    if t_s == now_s:
+                        at_once.append(dst)
+                    else:
+                        later.append((dst, t_s))
+        return at_once, later
+
+    def _fan(self, src: int, kind: str, receivers: Sequence[int]) -> _Fan:
+        """The links from src to each of `receivers` for `kind` (None for loopback)."""
+        links = [None if dst == src else self.link(src, dst, kind) for dst in receivers]
+        perfect = all(link is None or link.perfect for link in links)
+        counters = [link.counters for link in links if link is not None]
+        return _Fan(receivers, links, perfect, counters)
 
     def counters(self) -> dict[LinkKey, LinkCounters]:
         """A snapshot of every link's counters, in the order the links were first used."""

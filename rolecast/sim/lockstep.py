@@ -103,14 +103,13 @@ class Bench:
     def _publish(self, result: StepResult, now_s: float) -> None:
         inbox, receive_many, receivers = self._inbox, self.netem.receive_many, self.reach.receivers
         for msg in result.outbox:
-            copies = receive_many(now_s, msg, receivers(msg.sender))
-            for dst, t_s in copies:
-                if t_s == now_s:  # due at once: before any delayed copy still queued
-                    inbox[dst].append(msg)
-                    self.deliveries += 1
-                else:
-                    self._arrivals += 1
-                    heapq.heappush(self._delayed, (t_s, self._arrivals, dst, msg))
+            at_once, later = receive_many(now_s, msg, receivers(msg.sender))
+            for dst in at_once:  # due at once: before any delayed copy still queued
+                inbox[dst].append(msg)
+            self.deliveries += len(at_once)
+            for dst, t_s in later:
+                self._arrivals += 1
+                heapq.heappush(self._delayed, (t_s, self._arrivals, dst, msg))
 
     def run(self, until: Callable[[Bench], bool], duration_s_max: float) -> BenchResult:
         """Tick until `until(self)` holds or duration_s_max of sim time has passed."""

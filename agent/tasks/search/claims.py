@@ -626,27 +626,33 @@ def settled(view: View) -> bool:
 
 
 def _may_volunteer(view: View) -> bool:
-    r = role(view)
-    if r in (TRANSPORT, CLAIM) or (r == LEAD and view.tuple_var("committed")):
+    v = view.vars
+    r = v["role"]
+    if r in (TRANSPORT, CLAIM) or (r == LEAD and v["committed"]):
         return False
-    return view.int_var("claim_obj") == NO_OBJECT and not vol_pending(view) and settled(view)
+    return v["claim_obj"] == NO_OBJECT and not vol_pending(view) and settled(view)
 
 
 def hear_offer(view: View) -> Assign:
     """Track the own leader's open slots; volunteer when μ_new − μ_cur > τ. An arbiter by
     failover also learns the leader from the offer (`registered_by_offer`)."""
-    return {**registered_by_offer(view), **_answer_offer(view)}
+    # Every robot hears every offer: most change nothing, so the common case is kept cheap.
+    registered = registered_by_offer(view) if view.vars["lost"] else {}
+    answer = _answer_offer(view)
+    return {**registered, **answer} if registered else answer
 
 
 def _answer_offer(view: View) -> Assign:
-    j, m = int(md(view, "j")), int(md(view, "m"))
-    if j == view.int_var("obj"):
-        if sender(view) == view.int_var("leader") and role(view) != LEAD:
+    assert view.msg is not None
+    data, v = view.msg.data, view.vars
+    j, m = int(data["j"]), int(data["m"])
+    if j == v["obj"]:
+        if view.msg.sender == v["leader"] and v["role"] != LEAD:
             return {"missing": m}
         return {}
     if m <= 0 or not _may_volunteer(view):
         return {}
-    x, y = float(md(view, "x")), float(md(view, "y"))
+    x, y = float(data["x"]), float(data["y"])
     d, reach_m = distance_to(view, x, y), recruit_reach_m(cfg(view), j)
     if d > reach_m:
         return _head_for(view, x, y, d - reach_m)
@@ -692,6 +698,7 @@ def registered_by_offer(view: View) -> Assign:
     ``unclaim`` matches the row): the first offer heard after the partition heals restores
     the row. Only after a failover (``team[j % n]`` is not this robot) is the table known to
     lack rows; the object's own arbiter learns of every leader from the claim it granted.
+    With no peer lost, `arbiter` gives the object's own, so nothing is recorded.
     """
     assert view.msg is not None
     j, t = int(md(view, "j")), view.msg.data.get("t")
@@ -708,7 +715,7 @@ def registered_by_offer(view: View) -> Assign:
 
 def send_volunteer(view: View) -> list[Outgoing]:
     """The volunteer that hearing this offer decided on, if any."""
-    if view.float_var("vol_t") != view.now_s or view.int_var("vol_obj") != md(view, "j"):
+    if view.vars["vol_t"] != view.now_s or view.vars["vol_obj"] != md(view, "j"):
         return []
     data: dict[str, Scalar] = {"j": view.int_var("vol_obj"), "mu": view.float_var("vol_mu")}
     return [msg("volunteer", sender(view), data, reliable=False)]
@@ -750,7 +757,7 @@ def from_lost(view: View) -> bool:
     before it took this robot back: whatever it sent then, or was still in a mailbox, belongs
     to claims that have lapsed), or this robot's own claims have lapsed (`resuming`, `is_out`:
     then it reads only the rejoin handshake, ``back`` and ``welcome``, and losses)."""
-    if is_out(view) or resuming(view):
+    if view.vars["out"] or resuming(view):
         return True
     lost, epochs = view.tuple_var("lost"), view.tuple_var("epochs")
     if not lost and not epochs:
