@@ -276,6 +276,7 @@ class RoleEngine:
         self._next_state_s = 0.0
         self._entered = False
         self._injected: list[Event] = []  # injected since the last step
+        self._last_self: Transition | None = None  # the latest self-transition recorded
         self.counters: dict[str, int] = {"sent": 0, "unhandled": 0, "self_transitions": 0}
         self.sent_by_name: dict[str, int] = {}
 
@@ -599,8 +600,12 @@ class RoleEngine:
                 self._assign(assign, edge.label)
         if edge.send is not None:
             self._send_all(edge, step)
-        leaf = self._leaf
-        step.transitions.append(_transition(self._view.now_s, self.robot, leaf, leaf, edge))
+        # Records are frozen: one taken again in the same step, in the same mode, is shared
+        # (a leader's offer fires the same self-transition in every robot that hears it).
+        last, leaf, now_s = self._last_self, self._leaf, self._view.now_s
+        if last is None or last.t_s != now_s or last.source != leaf or last.reason != edge.label:
+            last = self._last_self = _transition(now_s, self.robot, leaf, leaf, edge)
+        step.transitions.append(last)
 
     def _fire(self, edge: Edge, step: _Step) -> None:
         a = self.automaton

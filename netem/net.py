@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 from typing import ClassVar, Protocol, TypeVar
 
 from netem.faults import NetemConfig
-from netem.link import Link, LinkCounters
+from netem.link import PERFECT, Link, LinkCounters
 
 LinkKey = tuple[int, int, str]
 
@@ -69,11 +69,9 @@ class Netem:
         link = self._links.get(key)
         if link is None:
             faults = self.config.faults_for(src, dst, kind)
-            link = Link(
-                faults,
-                link_seed(self.seed, src, dst, kind),
-                faults_until_s=self.config.loss_until_s,
-            )
+            # A perfect link never draws, so its seed is never used: not worth a hash.
+            seed = 0 if faults == PERFECT else link_seed(self.seed, src, dst, kind)
+            link = Link(faults, seed, faults_until_s=self.config.loss_until_s)
             self._links[key] = link
         return link
 
