@@ -78,9 +78,9 @@ class Frame:
 
     t_s: float
     robot_ids: list[int]
-    poses: list[list[float]]  # as each robot believes (odometry drift included)
+    poses: list[list[float]] | None  # as each robot believes (odometry drift); None: true ones
     true_poses: list[tuple[float, float, float]]  # as others see them
-    vels: list[list[float]]
+    vels: list[tuple[float, float, float]]
     arms: list[tuple[float, float, float, float]]
     grasping: list[int]
     events: list[tuple[str, ...]]
@@ -92,20 +92,6 @@ class Frame:
     obj_xy: list[list[float]]
 
 
-def _objects_seen(
-    f: Frame, seen: list[int], cache: dict[int, ObjectSeen]
-) -> tuple[ObjectSeen, ...]:
-    result = []
-    for j in seen:
-        item = cache.get(j)
-        if item is None:
-            info, (x, y) = f.obj_info[j], f.obj_xy[j]
-            item = _object_seen(info.id, x, y, info.k, info.v, in_rect((x, y), f.goal))
-            cache[j] = item
-        result.append(item)
-    return tuple(result)
-
-
 def _nearest(seen: list[int], points: Sequence[Sequence[float]], p: Sequence[float]) -> list[int]:
     """The SEEN_MAX nearest of `seen`: an observation carries no more."""
     return sorted(seen, key=lambda j: (points[j][0] - p[0]) ** 2 + (points[j][1] - p[1]) ** 2)[
@@ -113,36 +99,70 @@ def _nearest(seen: list[int], points: Sequence[Sequence[float]], p: Sequence[flo
     ]
 
 
-def _observation(f: Frame, i: int, cache: dict[int, ObjectSeen]) -> Observation:
-    robots_seen, objects_seen, hits = f.scan[0][i], f.scan[1][i], f.scan[2][i]
-    ids, poses = f.robot_ids, f.true_poses
-    if len(robots_seen) > SEEN_MAX:
-        robots_seen = _nearest(robots_seen, poses, poses[i])
-    if len(objects_seen) > SEEN_MAX:
-        objects_seen = _nearest(objects_seen, f.obj_xy, poses[i])
-    if len(hits) > SEEN_MAX:
-        hits = sorted(hits, key=lambda hit: hit[3])[:SEEN_MAX]
-    obs: Observation = _new(Observation)
-    _o_sender(obs, WORLD_SENDER)
-    _o_seq(obs, f.seq)
-    _o_t(obs, f.t_s)
-    _o_robot(obs, ids[i])
-    _o_pose(obs, tuple(f.poses[i]))
-    _o_vel(obs, tuple(f.vels[i]))
-    _o_arm(obs, f.arms[i])
-    _o_grasping(obs, f.grasping[i])
-    _o_obstacles(obs, tuple([_obstacle_seen(*hit) for hit in hits]))
-    _o_objects(obs, _objects_seen(f, objects_seen, cache) if objects_seen else ())
-    _o_robots(obs, tuple([_robot_seen(ids[j], poses[j]) for j in robots_seen]))
-    _o_goal(obs, f.goal if f.goal_seen[i] else None)
-    _o_events(obs, f.events[i])
-    return obs
+class _Objects:
+    """The objects seen this tick, each made once (an object seen by several is shared)."""
+
+    def __init__(self, f: Frame) -> None:
+        self._f = f
+        self._made: dict[int, ObjectSeen] = {}
+
+    def seen(self, indices: list[int]) -> tuple[ObjectSeen, ...]:
+        made, result = self._made, []
+        for j in indices:
+            item = made.get(j)
+            if item is None:
+                info, (x, y) = self._f.obj_info[j], self._f.obj_xy[j]
+                item = _object_seen(info.id, x, y, info.k, info.v, in_rect((x, y), self._f.goal))
+                made[j] = item
+            result.append(item)
+        return tuple(result)
 
 
-def observations(frame: Frame) -> dict[int, Observation]:
-    """Every robot's observation, keyed by robot id (an object seen by several is shared)."""
-    cache: dict[int, ObjectSeen] = {}
-    return {rid: _observation(frame, i, cache) for i, rid in enumerate(frame.robot_ids)}
+def observations(f: Frame) -> dict[int, Observation]:
+    """Every robot's observation, keyed by robot id (an object seen by several is shared).
+
+    One loop over the robots, its reads hoisted: the world builds one per robot per tick.
+    """
+    objects = _Objects(f)
+    ids, true_poses, seq, t_s, goal = f.robot_ids, f.true_poses, f.seq, f.t_s, f.goal
+    poses = true_poses if f.poses is None else [tuple(p) for p in f.poses]
+    robots_of, objects_of, hits_of = f.scan
+    out: dict[int, Observation] = {}
+    for i, (rid, pose, vel, arm, grasping, events, goal_seen) in enumerate(
+        zip(ids, poses, f.vels, f.arms, f.grasping, f.events, f.goal_seen, strict=True)
+    ):
+        robots_seen, objects_seen, hits = robots_of[i], objects_of[i], hits_of[i]
+        obs: Observation = _new(Observation)
+        _o_sender(obs, WORLD_SENDER)
+        _o_seq(obs, seq)
+        _o_t(obs, t_s)
+        _o_robot(obs, rid)
+        _o_pose(obs, pose)
+        _o_vel(obs, vel)
+        _o_arm(obs, arm)
+        _o_grasping(obs, grasping)
+        if hits:
+            if len(hits) > SEEN_MAX:
+                hits = sorted(hits, key=lambda hit: hit[3])[:SEEN_MAX]
+            _o_obstacles(obs, tuple([_obstacle_seen(*hit) for hit in hits]))
+        else:
+            _o_obstacles(obs, ())
+        if objects_seen:
+            if len(objects_seen) > SEEN_MAX:
+                objects_seen = _nearest(objects_seen, f.obj_xy, true_poses[i])
+            _o_objects(obs, objects.seen(objects_seen))
+        else:
+            _o_objects(obs, ())
+        if robots_seen:
+            if len(robots_seen) > SEEN_MAX:
+                robots_seen = _nearest(robots_seen, true_poses, true_poses[i])
+            _o_robots(obs, tuple([_robot_seen(ids[j], true_poses[j]) for j in robots_seen]))
+        else:
+            _o_robots(obs, ())
+        _o_goal(obs, goal if goal_seen else None)
+        _o_events(obs, events)
+        out[rid] = obs
+    return out
 
 
 class Odometry:
@@ -167,6 +187,6 @@ class Odometry:
         travelled = np.hypot(*(poses[:, :2] - last).T)
         self._error += self._rng.standard_normal(self._error.shape) * self._sd * travelled[:, None]
         self._last_xy = poses[:, :2].copy()
-        believed = poses + self._error
+        believed: np.ndarray = poses + self._error
         believed[:, 2] = (believed[:, 2] + np.pi) % (2 * np.pi) - np.pi
         return believed

@@ -172,7 +172,7 @@ class Physics:
         self._buffer = pymunk.batch.Buffer()
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
-        self._seen_ids = np.zeros(0, dtype=np.uintp)
+        self._seen_ids = b""  # the body ids of the latest read, in pymunk's order
         self._rows = np.zeros(0, dtype=np.intp)
 
     # -- building ---------------------------------------------------------------------------
@@ -268,10 +268,11 @@ class Physics:
         """Rows: robots then objects; columns x_m, y_m, theta_rad, vx_mps, vy_mps, omega_radps."""
         self._buffer.clear()
         pymunk.batch.get_space_bodies(self.space, _FIELDS, self._buffer)
-        ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp)
+        id_bytes = self._buffer.int_buf()
         values = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 6)
-        if not np.array_equal(ids, self._seen_ids):  # the order changes when bodies sleep
-            self._seen_ids = ids.copy()
+        if id_bytes != self._seen_ids:  # the order changes when bodies sleep
+            self._seen_ids = bytes(id_bytes)
+            ids = np.frombuffer(self._seen_ids, dtype=np.uintp)
             order = np.argsort(ids, kind="stable")
             self._rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
         rows = values[self._rows]

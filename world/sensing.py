@@ -58,10 +58,9 @@ class Sensor:
         self._pad = pad
         self._active = np.ones(len(pad), dtype=bool)
         self._dense = n * len(pad) <= DENSE_PAIRS_MAX if dense is None else dense
-        if self._dense:
+        if self._dense:  # a pair that is never reported (itself, retired) gets -1: d² >= 0
             self._thr2 = (range_m[:, None] + pad[None, :]) ** 2
-            self._mask = np.ones((n, len(pad)), dtype=bool)
-            np.fill_diagonal(self._mask[:, :n], False)
+            np.fill_diagonal(self._thr2[:, :n], -1.0)
         reach = float(range_m.max(initial=0.0) + pad.max(initial=0.0))
         self._cell_m = max(reach, 1e-3)
         self._obstacles = static_obstacles(sc)
@@ -74,7 +73,7 @@ class Sensor:
         """Stop reporting an object."""
         self._active[self._n + obj_index] = False
         if self._dense:
-            self._mask[:, self._n + obj_index] = False
+            self._thr2[:, self._n + obj_index] = -1.0
 
     def scan(self, xy: np.ndarray, obj_xy: np.ndarray) -> Scan:
         """Per robot: indices of robots seen, of objects seen, and obstacle/wall hits."""
@@ -85,10 +84,8 @@ class Sensor:
         n = self._n
         targets = np.concatenate([xy, obj_xy])
         if self._dense:
-            d2 = (xy[:, None, 0] - targets[None, :, 0]) ** 2 + (
-                xy[:, None, 1] - targets[None, :, 1]
-            ) ** 2
-            rows, cols = np.nonzero((d2 <= self._thr2) & self._mask)
+            d2 = (xy[:, 0:1] - targets[:, 0]) ** 2 + (xy[:, 1:2] - targets[:, 1]) ** 2
+            rows, cols = np.nonzero(d2 <= self._thr2)
         else:
             rows, cols = self._near_pairs(xy, targets)
         robots: list[list[int]] = [[] for _ in range(n)]
