@@ -242,15 +242,15 @@ class RoleEngine:
         self._seq = itertools.count(1)
         self.reliable = ReliableChannel(robot, incarnation, self._next_seq, rto_s=rto_s)
         self._vars: dict[str, Value] = {n: v.initial for n, v in automaton.variables.items()}
+        self._peers: dict[int, State] = {}
+        self._view = View(robot, params or {}, Random(seed))
+        self._view.vars = MappingProxyType(self._vars)
+        self._view.peers = MappingProxyType(self._peers)
         self._assign(initial_vars or {}, f"robot {robot} initial_vars")
         self._continuous = tuple(
             v for v in automaton.variables.values() if v.kind is VarKind.CONTINUOUS
         )
-        self._peers: dict[int, State] = {}
         self._mailbox: list[_Mail] = []
-        self._view = View(robot, params or {}, Random(seed))
-        self._view.vars = MappingProxyType(self._vars)
-        self._view.peers = MappingProxyType(self._peers)
         start = initial or automaton.initial
         if start not in automaton.modes:
             raise AutomatonError(f"robot {robot}: unknown initial mode {start!r}")
@@ -318,6 +318,7 @@ class RoleEngine:
         ``peer_back``), or with dead=False it is no longer heard (a later State of it is
         taken afresh, and it counts for the lease again)."""
         self._peers.pop(robot, None)
+        self._view.stamp += 1
         if robot in self.peers:
             (self._dead if dead else self._unheard).add(robot)
 
@@ -339,6 +340,7 @@ class RoleEngine:
         if unknown:
             raise AutomatonError(f"robot {self.robot}: mirror: unknown variable {unknown[0]!r}")
         self._vars.update(values)
+        self._view.stamp += 1
         self._leaf = self.automaton.leaf_of(mode)
         self._chain = self.automaton.chain(self._leaf)
         self._plan = self._plan_of(self._leaf)
@@ -355,6 +357,7 @@ class RoleEngine:
         view = self._view
         view.dt_s = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         view.now_s, view.obs, view.msg = now_s, observation, None
+        view.stamp += 1
         previous_s = now_s if self._last_s is None else self._last_s
         self._last_s = now_s
         if self._start_s is None:
@@ -364,6 +367,7 @@ class RoleEngine:
             for name in self._chain:
                 self._run_action(self.automaton.modes[name].on_entry, step)
         self._evolve(view.dt_s)
+        view.stamp += 1
         if self._injected:
             self._mailbox.extend(_Mail(event, now_s) for event in self._injected)
             self._injected.clear()
@@ -436,6 +440,7 @@ class RoleEngine:
                         self._heard_from(msg)
             elif type(msg) is Ack and msg.dest == robot:
                 self.reliable.on_ack(now_s, msg)
+        self._view.stamp += 1  # peers' states heard
         step.outbox.extend(self.reliable.poll(now_s))
         for lost in self.reliable.take_expired():
             step.events.append(EngineEvent(now_s, self.robot, "expired", lost.name))
@@ -505,6 +510,7 @@ class RoleEngine:
         until_s = self.lease_until()
         valid = now_s <= until_s
         self._view.lease_valid = valid
+        self._view.stamp += 1
         if valid:
             self._lapsed_s = math.inf
             self._barred = self._enters_exclusive if self._disputed() else frozenset()
@@ -625,6 +631,7 @@ class RoleEngine:
         self._leaf, self._chain = target_leaf, target_chain
         self._plan = self._plan_of(target_leaf)
         self._view.msg = None
+        self._view.stamp += 1
         for name in target_chain[keep:]:
             self._run_action(a.modes[name].on_entry, step)
         reason = edge.label
@@ -657,6 +664,8 @@ class RoleEngine:
             self._send(out, step)
 
     def _assign(self, assign: Mapping[str, Value], where: str) -> None:
+        if assign:
+            self._view.stamp += 1
         for name, value in assign.items():
             if name not in self._vars:
                 raise AutomatonError(f"{where}: assigns unknown variable {name!r}")
@@ -688,6 +697,7 @@ class RoleEngine:
         flow = self._plan.flow
         act: Actuation = STOP if flow is None else flow(self._view)
         self._view.cmd = act.u
+        self._view.stamp += 1
         if self._fast_commands:
             return _command(self.robot, self._next_seq(), now_s, act.u, act.grasp)
         return Command(self.robot, self._next_seq(), now_s, act.u, act.grasp)

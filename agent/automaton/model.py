@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import KW_ONLY, dataclass, field
 from random import Random  # seeded instances only; never the module-level generator
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeVar
 
 from agent.automaton.kinds import AutomatonError as AutomatonError
 from agent.automaton.kinds import EdgeKind as EdgeKind
@@ -38,6 +38,7 @@ from wire.body import NO_OBJECT
 from wire.messages import BROADCAST, Event, Scalar, State
 
 Value = bool | int | float | str | tuple[float, ...] | None
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +81,7 @@ class View:
         "cmd",
         "dt_s",
         "lease_valid",
+        "memo",
         "msg",
         "now_s",
         "obs",
@@ -87,6 +89,7 @@ class View:
         "peers",
         "rng",
         "robot",
+        "stamp",
         "vars",
     )
 
@@ -102,6 +105,10 @@ class View:
         self.peers: Mapping[int, State] = MappingProxyType({})
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
+        # The engine moves `stamp` on whenever anything but `msg` may have changed (a step
+        # begins, a variable is assigned, a peer's state heard, ...): `per_state` keys on it.
+        self.stamp = 0
+        self.memo: dict[Callable[[View], Any], tuple[int, Any]] = {}
 
     # Typed reads of the automaton's variables. A variable keeps the type of its declared
     # initial value (resets assign values of that type), so these only tell the type checker
@@ -118,6 +125,26 @@ class View:
     def tuple_var(self, name: str) -> tuple[Any, ...]:
         """A tuple variable's value."""
         return self.vars[name]  # type: ignore[return-value]
+
+
+def per_state(fn: Callable[[View], T]) -> Callable[[View], T]:
+    """`fn`, computed once per state of the view (its ``stamp``) and then reused.
+
+    For a function of the view that reads neither ``view.msg`` nor ``view.rng``: a guard or
+    reset that every received message calls, where the robot's own part of the answer stays
+    the same from one message to the next.
+    """
+
+    def cached(view: View) -> T:
+        hit = view.memo.get(fn)
+        if hit is not None and hit[0] == view.stamp:
+            return hit[1]  # type: ignore[no-any-return]
+        value = fn(view)
+        view.memo[fn] = (view.stamp, value)
+        return value
+
+    cached.__doc__, cached.__name__ = fn.__doc__, getattr(fn, "__name__", "per_state")
+    return cached
 
 
 def lease_lapsed(view: View) -> bool:

@@ -18,7 +18,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from agent.automaton.model import Outgoing, Value, View
+from agent.automaton.model import Outgoing, Value, View, per_state
 from agent.tasks.search.flows import (
     APPROACH,
     CLAIM,
@@ -625,12 +625,16 @@ def settled(view: View) -> bool:
     return role(view) == EXPLORE or view.now_s >= view.float_var("role_t") + cfg(view).settle_s
 
 
+@per_state  # every offer heard asks it: the answer changes only with the robot's state
 def _may_volunteer(view: View) -> bool:
     v = view.vars
     r = v["role"]
     if r in (TRANSPORT, CLAIM) or (r == LEAD and v["committed"]):
         return False
     return v["claim_obj"] == NO_OBJECT and not vol_pending(view) and settled(view)
+
+
+_current_utility = per_state(current_utility)
 
 
 def hear_offer(view: View) -> Assign:
@@ -657,7 +661,7 @@ def _answer_offer(view: View) -> Assign:
     if d > reach_m:
         return _head_for(view, x, y, d - reach_m)
     bid = utility(view, float(md(view, "v")), m - 1, d)
-    if bid - current_utility(view) <= cfg(view).tau:
+    if bid - _current_utility(view) <= cfg(view).tau:
         return {}
     return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
 
