@@ -277,6 +277,7 @@ class RoleEngine:
         self._entered = False
         self._injected: list[Event] = []  # injected since the last step
         self._last_self: Transition | None = None  # the latest self-transition recorded
+        self._last_self_edge: Edge | None = None  # and its edge
         self.counters: dict[str, int] = {"sent": 0, "unhandled": 0, "self_transitions": 0}
         self.sent_by_name: dict[str, int] = {}
 
@@ -600,17 +601,26 @@ class RoleEngine:
     def _fire_self(self, edge: Edge, step: _Step) -> None:
         """Take a self-transition: its reset and sends, and the record of it."""
         self.counters["self_transitions"] += 1
+        view = self._view
         if edge.reset is not None:
-            assign = edge.reset(self._view)
+            assign = edge.reset(view)
             if assign:
                 self._assign(assign, edge.label)
         if edge.send is not None:
-            self._send_all(edge, step)
+            out = edge.send(view)
+            if out:
+                self._send_all(edge, out, step)
         # Records are frozen: one taken again in the same step, in the same mode, is shared
         # (a leader's offer fires the same self-transition in every robot that hears it).
-        last, leaf, now_s = self._last_self, self._leaf, self._view.now_s
-        if last is None or last.t_s != now_s or last.source != leaf or last.reason != edge.label:
+        last, leaf, now_s = self._last_self, self._leaf, view.now_s
+        if (
+            last is None
+            or edge is not self._last_self_edge
+            or last.t_s != now_s
+            or last.source != leaf
+        ):
             last = self._last_self = _transition(now_s, self.robot, leaf, leaf, edge)
+            self._last_self_edge = edge
         step.transitions.append(last)
 
     def _fire(self, edge: Edge, step: _Step) -> None:
@@ -644,11 +654,10 @@ class RoleEngine:
         if edge.reset is not None:
             self._assign(edge.reset(self._view), edge.label)
         if edge.send is not None:
-            self._send_all(edge, step)
+            self._send_all(edge, edge.send(self._view), step)
 
-    def _send_all(self, edge: Edge, step: _Step) -> None:
-        assert edge.send is not None
-        for out in edge.send(self._view):
+    def _send_all(self, edge: Edge, outs: Sequence[Outgoing], step: _Step) -> None:
+        for out in outs:
             if out.name not in edge.emits:
                 raise AutomatonError(
                     f"edge {edge.label!r}: sent {out.name!r}, not among emits {edge.emits}"

@@ -61,13 +61,19 @@ class Link:
     """One directed link and one message kind, with its own seeded generator."""
 
     def __init__(
-        self, faults: LinkFaults, seed: int, *, faults_until_s: float | None = None
+        self,
+        faults: LinkFaults,
+        seed: int,
+        *,
+        faults_until_s: float | None = None,
+        perfect: bool | None = None,
     ) -> None:
+        """`perfect`: whether `faults` is ``PERFECT``, if the caller knows (else compared)."""
         self.faults = faults
         self.faults_until_s = faults_until_s
         self.counters = LinkCounters()
         self.bad = False  # Gilbert–Elliott state; every chain starts good
-        self.perfect = faults == PERFECT
+        self.perfect = faults == PERFECT if perfect is None else perfect
         self._seed = seed
         self._rng: Random | None = None  # made on the first draw: a perfect link never draws
 

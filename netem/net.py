@@ -61,6 +61,7 @@ class Netem:
         self.config = config
         self.seed = seed
         self._links: dict[LinkKey, Link] = {}
+        self._perfect: dict[int, bool] = {}  # id of a LinkFaults of the config: no faults
         self._fans: dict[tuple[int, str], _Fan] = {}  # the latest receivers of each sender
 
     def link(self, src: int, dst: int, kind: str) -> Link:
@@ -69,9 +70,12 @@ class Netem:
         link = self._links.get(key)
         if link is None:
             faults = self.config.faults_for(src, dst, kind)
+            perfect = self._perfect.get(id(faults))  # the config's faults live as long as it
+            if perfect is None:
+                perfect = self._perfect[id(faults)] = faults == PERFECT
             # A perfect link never draws, so its seed is never used: not worth a hash.
-            seed = 0 if faults == PERFECT else link_seed(self.seed, src, dst, kind)
-            link = Link(faults, seed, faults_until_s=self.config.loss_until_s)
+            seed = 0 if perfect else link_seed(self.seed, src, dst, kind)
+            link = Link(faults, seed, faults_until_s=self.config.loss_until_s, perfect=perfect)
             self._links[key] = link
         return link
 
