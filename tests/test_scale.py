@@ -163,6 +163,27 @@ def test_the_sensing_grid_sees_what_the_dense_broadcast_sees() -> None:
         sensor.retire(3)
     assert grid.scan(xy, obj_xy) == dense.scan(xy, obj_xy)
     assert sum(len(seen) for seen in dense.scan(xy, obj_xy)[0]) > 10  # robots do see robots
+    assert sum(len(hits) for hits in dense.scan(xy, obj_xy)[2]) > 3  # and walls
+
+
+def test_obstacles_pruned_by_their_boxes_are_those_the_grid_finds() -> None:
+    from scenarios.load import load_scenario
+    from scenarios.resolve import resolve_scenario
+    from world.sensing import Sensor
+
+    sc = resolve_scenario(load_scenario(PAPER.parents[1] / "bench-world.toml"), 1)
+    rng = np.random.default_rng(5)
+    n, m = len(sc.robots), len(sc.objects)
+    range_m, obj_r = rng.uniform(1.0, 6.0, n), rng.uniform(0.2, 0.6, m)
+    boxes = Sensor(sc, range_m, obj_r, dense=True)
+    grid = Sensor(sc, range_m, obj_r, dense=False)
+    hits = 0
+    for _ in range(50):
+        xy = rng.uniform(-1.0, sc.arena.width_m + 1.0, (n, 2))  # outside the arena too
+        obj_xy = rng.uniform(0, sc.arena.width_m, (m, 2))
+        assert boxes.scan(xy, obj_xy) == grid.scan(xy, obj_xy)
+        hits += sum(len(h) for h in boxes.scan(xy, obj_xy)[2])
+    assert hits > 100
 
 
 class _Published:

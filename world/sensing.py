@@ -13,14 +13,16 @@ Robots and objects are one broadcast of squared distances against thresholds com
 a small team; from ``DENSE_PAIRS_MAX`` robot-body pairs on (a large team), the bodies are binned
 on a grid whose cell is the longest reach (sensing radius plus an object's radius), so only the
 pairs in neighbouring cells are measured: the same hits, in the same order, at a cost that
-grows with the team rather than its square. Obstacles and walls are pruned by a precomputed
-grid (`world.obstacles`), so exact nearest points are computed only for the few that may be in
-range. Only hits are touched in Python.
+grows with the team rather than its square. Obstacles and walls are pruned by their bounding
+boxes, every robot against every box in one broadcast (beyond ``DENSE_PAIRS_MAX`` pairs, by a
+precomputed grid, `world.obstacles`), so exact nearest points are computed only for the few
+that may be in range. Only those are touched in Python.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -36,6 +38,7 @@ ObstacleHit = tuple[int, float, float, float]  # (obstacle id, x_m, y_m, distanc
 
 Scan = tuple[list[list[int]], list[list[int]], list[list[ObstacleHit]]]
 DENSE_PAIRS_MAX = 200_000  # robots x (robots + objects) up to which one broadcast is cheaper
+BOX_MARGIN_M = 1e-6  # an obstacle's box within range + this: its exact distance is measured
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
@@ -50,7 +53,7 @@ class Sensor:
         *,
         dense: bool | None = None,
     ) -> None:
-        """`dense`: one broadcast of all pairs (True) or the grid (False); None: by size."""
+        """`dense`: one broadcast of all pairs (True) or the grids (False); None: by size."""
         n = len(range_m)
         self._n = n
         self._range_m = range_m
@@ -67,6 +70,10 @@ class Sensor:
         bounds = (0.0, 0.0, sc.arena.width_m, sc.arena.height_m)
         grids = {r: ObstacleGrid(self._obstacles, bounds, r) for r in sorted(set(range_m.tolist()))}
         self._grids = [grids[r] for r in range_m.tolist()]
+        self._boxes: np.ndarray | None = None  # the obstacles' boxes, when few enough pairs
+        if n * len(self._obstacles) <= DENSE_PAIRS_MAX if dense is None else dense:
+            self._boxes = np.array([o.box for o in self._obstacles], dtype=float).reshape(-1, 4)
+        self._box_reach2 = ((range_m + BOX_MARGIN_M) ** 2)[:, None]
         self._goal = None if sc.goal is None else (*sc.goal.min_m, *sc.goal.max_m)
 
     def retire(self, obj_index: int) -> None:
@@ -133,14 +140,35 @@ class Sensor:
     def _obstacle_hits(self, xy: np.ndarray) -> list[list[ObstacleHit]]:
         hits: list[list[ObstacleHit]] = [[] for _ in range(self._n)]
         obstacles, ranges = self._obstacles, self._range_m.tolist()
-        for r, (px, py) in enumerate(xy.tolist()):
-            for k in self._grids[r].candidates(px, py):
-                obstacle = obstacles[k]
-                qx, qy = obstacle.nearest(px, py)
-                dist = math.hypot(px - qx, py - qy)
-                if dist <= ranges[r]:
-                    hits[r].append((obstacle.id, qx, qy, dist))
+        if not obstacles:
+            return hits
+        points = xy.tolist()
+        for r, k in self._obstacle_candidates(xy, points):
+            px, py = points[r]
+            obstacle = obstacles[k]
+            qx, qy = obstacle.nearest(px, py)
+            dist = math.hypot(px - qx, py - qy)
+            if dist <= ranges[r]:
+                hits[r].append((obstacle.id, qx, qy, dist))
         return hits
+
+    def _obstacle_candidates(
+        self, xy: np.ndarray, points: list[list[float]]
+    ) -> Iterable[tuple[int, int]]:
+        """(robot, obstacle) pairs that may be within range, by robot, obstacles ascending: a
+        few boxes against every robot in one broadcast (their bounding box within range, and
+        a margin for rounding), else each robot's cell of the precomputed grid."""
+        if self._boxes is None:
+            return (
+                (r, k)
+                for r, (px, py) in enumerate(points)
+                for k in self._grids[r].candidates(px, py)
+            )
+        b = self._boxes
+        dx = np.maximum(np.maximum(b[:, 0] - xy[:, 0:1], xy[:, 0:1] - b[:, 2]), 0.0)
+        dy = np.maximum(np.maximum(b[:, 1] - xy[:, 1:2], xy[:, 1:2] - b[:, 3]), 0.0)
+        rows, cols = np.nonzero(dx * dx + dy * dy <= self._box_reach2)
+        return zip(rows.tolist(), cols.tolist(), strict=True)
 
     def goal_seen(self, xy: np.ndarray) -> list[bool]:
         """Per robot: whether the goal's nearest point is within range."""
