@@ -13,10 +13,10 @@ Robots and objects are one broadcast of squared distances against thresholds com
 a small team; from ``DENSE_PAIRS_MAX`` robot-body pairs on (a large team), the bodies are binned
 on a grid whose cell is the longest reach (sensing radius plus an object's radius), so only the
 pairs in neighbouring cells are measured: the same hits, in the same order, at a cost that
-grows with the team rather than its square. Obstacles and walls are pruned by their bounding
-boxes, every robot against every box in one broadcast (beyond ``DENSE_PAIRS_MAX`` pairs, by a
-precomputed grid, `world.obstacles`), so exact nearest points are computed only for the few
-that may be in range. Only those are touched in Python.
+grows with the team rather than its square. Obstacles and walls are pruned by a precomputed
+grid (`world.obstacles`), a lookup per robot; in a large team with few obstacles, by their
+bounding boxes, every robot against every box in one broadcast. Either way exact nearest points
+are computed only for the few that may be in range, and only those are touched in Python.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ ObstacleHit = tuple[int, float, float, float]  # (obstacle id, x_m, y_m, distanc
 Scan = tuple[list[list[int]], list[list[int]], list[list[ObstacleHit]]]
 DENSE_PAIRS_MAX = 200_000  # robots x (robots + objects) up to which one broadcast is cheaper
 BOX_MARGIN_M = 1e-6  # an obstacle's box within range + this: its exact distance is measured
+BOX_ROBOTS_MIN = 64  # fewer robots: a grid lookup each costs less than the boxes' broadcast
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
@@ -70,8 +71,9 @@ class Sensor:
         bounds = (0.0, 0.0, sc.arena.width_m, sc.arena.height_m)
         grids = {r: ObstacleGrid(self._obstacles, bounds, r) for r in sorted(set(range_m.tolist()))}
         self._grids = [grids[r] for r in range_m.tolist()]
-        self._boxes: np.ndarray | None = None  # the obstacles' boxes, when few enough pairs
-        if n * len(self._obstacles) <= DENSE_PAIRS_MAX if dense is None else dense:
+        self._boxes: np.ndarray | None = None  # the obstacles' boxes, for a large team
+        by_boxes = n >= BOX_ROBOTS_MIN and n * len(self._obstacles) <= DENSE_PAIRS_MAX
+        if by_boxes if dense is None else dense:
             self._boxes = np.array([o.box for o in self._obstacles], dtype=float).reshape(-1, 4)
         self._box_reach2 = ((range_m + BOX_MARGIN_M) ** 2)[:, None]
         self._goal = None if sc.goal is None else (*sc.goal.min_m, *sc.goal.max_m)
