@@ -35,7 +35,7 @@ DRAWS_PER_MESSAGE = 8
 PERFECT = LinkFaults()
 
 
-@dataclass
+@dataclass(slots=True)
 class LinkCounters:
     """What a link (or a sum of links) did with the messages it was given."""
 
@@ -59,6 +59,9 @@ class LinkCounters:
 
 class Link:
     """One directed link and one message kind, with its own seeded generator."""
+
+    # A large team has tens of thousands of links: slots make each smaller and quicker to make.
+    __slots__ = ("_rng", "_seed", "bad", "counters", "faults", "faults_until_s", "perfect")
 
     def __init__(
         self,
