@@ -162,6 +162,25 @@ def _leaf_plan(a: Automaton, chain: tuple[str, ...]) -> _Leaf:
     )
 
 
+_TRANSITION_SETTERS = tuple(
+    getattr(Transition, f.name).__set__ for f in dataclasses.fields(Transition)
+)
+
+
+def _transition(t_s: float, robot: int, source: str, target: str, edge: Edge) -> Transition:
+    """The record of taking `edge`, built without the frozen dataclass's per-field setattr
+    (a large team records thousands a tick); its fields are the engine's own, plainly valid."""
+    record: Transition = object.__new__(Transition)
+    s_t, s_robot, s_source, s_target, s_kind, s_reason = _TRANSITION_SETTERS
+    s_t(record, t_s)
+    s_robot(record, robot)
+    s_source(record, source)
+    s_target(record, target)
+    s_kind(record, edge.kind)
+    s_reason(record, edge.label)
+    return record
+
+
 _SET_SENDER, _SET_SEQ, _SET_T, _SET_U, _SET_GRASP = (
     getattr(Command, f.name).__set__ for f in dataclasses.fields(Command)
 )
@@ -223,17 +242,17 @@ class RoleEngine:
         self._seq = itertools.count(1)
         self.reliable = ReliableChannel(robot, incarnation, self._next_seq, rto_s=rto_s)
         self._vars: dict[str, Value] = {n: v.initial for n, v in automaton.variables.items()}
-        self._assign(initial_vars or {}, f"robot {robot} initial_vars")
-        self._continuous = tuple(
-            v for v in automaton.variables.values() if v.kind is VarKind.CONTINUOUS
-        )
         self._peers: dict[int, State] = {}
-        self._mailbox: list[_Mail] = []
         self._view = View(robot, params or {}, Random(seed))
         self._view.vars = MappingProxyType(self._vars)
         self._view.peers = MappingProxyType(self._peers)
         self._gone: dict[int, State] = {}  # a forgotten peer's last State, till heard again
         self._view.gone = MappingProxyType(self._gone)
+        self._assign(initial_vars or {}, f"robot {robot} initial_vars")
+        self._continuous = tuple(
+            v for v in automaton.variables.values() if v.kind is VarKind.CONTINUOUS
+        )
+        self._mailbox: list[_Mail] = []
         start = initial or automaton.initial
         if start not in automaton.modes:
             raise AutomatonError(f"robot {robot}: unknown initial mode {start!r}")
@@ -259,6 +278,8 @@ class RoleEngine:
         self._next_state_s = 0.0
         self._entered = False
         self._injected: list[Event] = []  # injected since the last step
+        self._last_self: Transition | None = None  # the latest self-transition recorded
+        self._last_self_edge: Edge | None = None  # and its edge
         self.counters: dict[str, int] = {"sent": 0, "unhandled": 0, "self_transitions": 0}
         self.sent_by_name: dict[str, int] = {}
 
@@ -304,6 +325,7 @@ class RoleEngine:
         state = self._peers.pop(robot, None)
         if state is not None:
             self._gone[robot] = state
+        self._view.stamp += 1
         if robot in self.peers:
             (self._dead if dead else self._unheard).add(robot)
 
@@ -325,6 +347,7 @@ class RoleEngine:
         if unknown:
             raise AutomatonError(f"robot {self.robot}: mirror: unknown variable {unknown[0]!r}")
         self._vars.update(values)
+        self._view.stamp += 1
         self._leaf = self.automaton.leaf_of(mode)
         self._chain = self.automaton.chain(self._leaf)
         self._plan = self._plan_of(self._leaf)
@@ -341,6 +364,7 @@ class RoleEngine:
         view = self._view
         view.dt_s = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         view.now_s, view.obs, view.msg = now_s, observation, None
+        view.stamp += 1
         previous_s = now_s if self._last_s is None else self._last_s
         self._last_s = now_s
         if self._start_s is None:
@@ -350,20 +374,23 @@ class RoleEngine:
             for name in self._chain:
                 self._run_action(self.automaton.modes[name].on_entry, step)
         self._evolve(view.dt_s)
+        view.stamp += 1
         if self._injected:
             self._mailbox.extend(_Mail(event, now_s) for event in self._injected)
             self._injected.clear()
         # With nothing received, nothing pending and nothing in the mailbox, phases 2 and 3
         # have nothing to do: skipping them changes no output.
+        fresh: list[Event] = []  # events received this step, in order, after the mailbox's
         if inbox or self._mailbox or self.reliable.pending_count():
-            self._receive(now_s, inbox, step)
-        if self._mailbox:
-            self._receive_self(step)
+            self._receive(now_s, inbox, step, fresh)
+        if self._mailbox or fresh:
+            self._receive_self(now_s, fresh, step)
         if self.lease_s is not None and self._exclusive:  # nothing to hold without them
             self._check_lease(now_s, previous_s)
         pending = self.reliable.pending_count()
         if pending or view.awaiting:
             view.awaiting = self.reliable.pending_names() if pending else frozenset()
+            view.stamp += 1
         taken = self._discrete(step)
         if self._plan.invariants:
             self._check_invariants(taken, step)
@@ -400,11 +427,21 @@ class RoleEngine:
                 assert isinstance(value, int | float)
                 self._vars[var.name] = value + rate * dt_s
 
-    def _receive(self, now_s: float, inbox: Sequence[PeerMessage], step: _Step) -> None:
+    def _receive(
+        self, now_s: float, inbox: Sequence[PeerMessage], step: _Step, fresh: list[Event]
+    ) -> None:
+        robot = self.robot
         for msg in inbox:
-            if msg.sender == self.robot:
+            if msg.sender == robot:
                 continue
-            if type(msg) is State:
+            if type(msg) is Event:
+                # An unreliable event to this robot goes to the mailbox as it is: what the
+                # reliable layer does with it, without the call (a large team hears many).
+                if msg.rseq == 0 and (msg.dest == robot or msg.dest == BROADCAST):
+                    fresh.append(msg)
+                else:
+                    self._receive_event(now_s, msg, step, fresh)
+            elif type(msg) is State:
                 if msg.sender in self._dead:  # sent before it died: its estimate is gone
                     continue
                 known = self._peers.get(msg.sender)
@@ -414,24 +451,25 @@ class RoleEngine:
                         self._gone.pop(msg.sender, None)
                     if self.lease_s is not None and self._exclusive:
                         self._heard_from(msg)
-            elif type(msg) is Ack:
-                if msg.dest == self.robot:
-                    self.reliable.on_ack(now_s, msg)
-            elif type(msg) is Event:
-                self._receive_event(now_s, msg, step)
+            elif type(msg) is Ack and msg.dest == robot:
+                self.reliable.on_ack(now_s, msg)
+        self._view.stamp += 1  # peers' states heard
         step.outbox.extend(self.reliable.poll(now_s))
         for lost in self.reliable.take_expired():
             step.events.append(EngineEvent(now_s, self.robot, "expired", lost.name))
-        self._expire_mail(now_s, step)
+        if self.mailbox_ttl_s < 0:  # what arrives now is past its time to live already
+            self._mailbox.extend(_Mail(event, now_s) for event in fresh)
+            fresh.clear()
+        self._expire_mail(now_s, step)  # what arrived now is within its time to live
 
-    def _receive_event(self, now_s: float, msg: Event, step: _Step) -> None:
+    def _receive_event(self, now_s: float, msg: Event, step: _Step, fresh: list[Event]) -> None:
         if msg.dest not in (self.robot, BROADCAST):
             return
         event, ack = self.reliable.on_event(now_s, msg)
         if ack is not None:
             step.outbox.append(ack)
         if event is not None:
-            self._mailbox.append(_Mail(event, now_s))
+            fresh.append(event)
 
     def _expire_mail(self, now_s: float, step: _Step) -> None:
         horizon = now_s - self.mailbox_ttl_s
@@ -494,6 +532,7 @@ class RoleEngine:
         until_s = self.lease_until()
         valid = now_s <= until_s
         self._view.lease_valid = valid
+        self._view.stamp += 1
         if valid:
             self._lapsed_s = math.inf
             self._barred = self._enters_exclusive if self._disputed() else frozenset()
@@ -527,25 +566,28 @@ class RoleEngine:
 
     # -- transitions -----------------------------------------------------------------------
 
-    def _receive_self(self, step: _Step) -> None:
-        kept: list[_Mail] = []  # one pass: a large team's mailbox holds many mails a step
-        for mail in self._mailbox:
-            edge = self._first_enabled(mail.event)
-            if edge is None:
-                kept.append(mail)
-            else:
-                self._fire(edge, step)  # a self-transition: it touches no mailbox
+    def _receive_self(self, now_s: float, fresh: list[Event], step: _Step) -> None:
+        """Offer the mailbox, then what arrived this step, to the self-transitions; what none
+        takes waits in the mailbox (one pass: a large team's mailbox holds many mails)."""
+        take = self._take_self
+        kept = [mail for mail in self._mailbox if not take(mail.event, step)]
+        kept += [_Mail(event, now_s) for event in fresh if not take(event, step)]
         self._mailbox = kept
         self._view.msg = None
 
-    def _first_enabled(self, msg: Event) -> Edge | None:
-        """The first self-transition of the active modes that receives msg and is enabled."""
+    def _take_self(self, event: Event, step: _Step) -> bool:
+        """Fire the first enabled self-transition that receives event, if any (none changes
+        the mode, so the plan holds for the whole pass)."""
+        edges = self._plan.self_receive.get(event.name)
+        if edges is None:
+            return False
         view = self._view
-        view.msg = msg
-        for edge in self._plan.self_receive.get(msg.name, ()):
+        view.msg = event
+        for edge in edges:
             if edge.guard is None or edge.guard(view):
-                return edge
-        return None
+                self._fire_self(edge, step)  # it touches no mailbox
+                return True
+        return False
 
     def _discrete(self, step: _Step) -> bool:
         view = self._view
@@ -577,15 +619,35 @@ class RoleEngine:
         view.msg = None
         return False
 
+    def _fire_self(self, edge: Edge, step: _Step) -> None:
+        """Take a self-transition: its reset and sends, and the record of it."""
+        self.counters["self_transitions"] += 1
+        view = self._view
+        if edge.reset is not None:
+            assign = edge.reset(view)
+            if assign:
+                self._assign(assign, edge.label)
+        if edge.send is not None:
+            out = edge.send(view)
+            if out:
+                self._send_all(edge, out, step)
+        # Records are frozen: one taken again in the same step, in the same mode, is shared
+        # (a leader's offer fires the same self-transition in every robot that hears it).
+        last, leaf, now_s = self._last_self, self._leaf, view.now_s
+        if (
+            last is None
+            or edge is not self._last_self_edge
+            or last.t_s != now_s
+            or last.source != leaf
+        ):
+            last = self._last_self = _transition(now_s, self.robot, leaf, leaf, edge)
+            self._last_self_edge = edge
+        step.transitions.append(last)
+
     def _fire(self, edge: Edge, step: _Step) -> None:
         a = self.automaton
         if edge.kind is EdgeKind.SELF:
-            self.counters["self_transitions"] += 1
-            self._apply_edge(edge, step)
-            leaf = self._leaf
-            step.transitions.append(
-                Transition(self._view.now_s, self.robot, leaf, leaf, edge.kind, edge.label)
-            )
+            self._fire_self(edge, step)
             return
         target_leaf = a.leaf_of(edge.target)
         target_chain = a.chain(target_leaf)
@@ -600,6 +662,7 @@ class RoleEngine:
         self._leaf, self._chain = target_leaf, target_chain
         self._plan = self._plan_of(target_leaf)
         self._view.msg = None
+        self._view.stamp += 1
         for name in target_chain[keep:]:
             self._run_action(a.modes[name].on_entry, step)
         reason = edge.label
@@ -612,12 +675,15 @@ class RoleEngine:
         if edge.reset is not None:
             self._assign(edge.reset(self._view), edge.label)
         if edge.send is not None:
-            for out in edge.send(self._view):
-                if out.name not in edge.emits:
-                    raise AutomatonError(
-                        f"edge {edge.label!r}: sent {out.name!r}, not among emits {edge.emits}"
-                    )
-                self._send(out, step)
+            self._send_all(edge, edge.send(self._view), step)
+
+    def _send_all(self, edge: Edge, outs: Sequence[Outgoing], step: _Step) -> None:
+        for out in outs:
+            if out.name not in edge.emits:
+                raise AutomatonError(
+                    f"edge {edge.label!r}: sent {out.name!r}, not among emits {edge.emits}"
+                )
+            self._send(out, step)
 
     def _run_action(self, action: Any, step: _Step) -> None:
         if action is None:
@@ -628,6 +694,8 @@ class RoleEngine:
             self._send(out, step)
 
     def _assign(self, assign: Mapping[str, Value], where: str) -> None:
+        if assign:
+            self._view.stamp += 1
         for name, value in assign.items():
             if name not in self._vars:
                 raise AutomatonError(f"{where}: assigns unknown variable {name!r}")
@@ -659,6 +727,7 @@ class RoleEngine:
         flow = self._plan.flow
         act: Actuation = STOP if flow is None else flow(self._view)
         self._view.cmd = act.u
+        self._view.stamp += 1
         if self._fast_commands:
             return _command(self.robot, self._next_seq(), now_s, act.u, act.grasp)
         return Command(self.robot, self._next_seq(), now_s, act.u, act.grasp)

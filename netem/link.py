@@ -35,7 +35,7 @@ DRAWS_PER_MESSAGE = 8
 PERFECT = LinkFaults()
 
 
-@dataclass
+@dataclass(slots=True)
 class LinkCounters:
     """What a link (or a sum of links) did with the messages it was given."""
 
@@ -60,14 +60,23 @@ class LinkCounters:
 class Link:
     """One directed link and one message kind, with its own seeded generator."""
 
+    # A large team has tens of thousands of links: slots make each smaller and quicker to make.
+    __slots__ = ("_rng", "_seed", "bad", "counters", "faults", "faults_until_s", "perfect")
+
     def __init__(
-        self, faults: LinkFaults, seed: int, *, faults_until_s: float | None = None
+        self,
+        faults: LinkFaults,
+        seed: int,
+        *,
+        faults_until_s: float | None = None,
+        perfect: bool | None = None,
     ) -> None:
+        """`perfect`: whether `faults` is ``PERFECT``, if the caller knows (else compared)."""
         self.faults = faults
         self.faults_until_s = faults_until_s
         self.counters = LinkCounters()
         self.bad = False  # Gilbert–Elliott state; every chain starts good
-        self.perfect = faults == PERFECT
+        self.perfect = faults == PERFECT if perfect is None else perfect
         self._seed = seed
         self._rng: Random | None = None  # made on the first draw: a perfect link never draws
 
