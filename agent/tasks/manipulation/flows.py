@@ -642,20 +642,9 @@ def wedged(view: View) -> bool:
         return True
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
     if v_cmd > 0.05:
-        return _progress(obs, u, holonomic(view)) < 0.3 * v_cmd
+        return math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
     w_cmd = 0.0 if holonomic(view) else abs(u[2])
     return w_cmd > 0.2 and abs(obs.vel[2]) < 0.3 * w_cmd
-
-
-def _progress(obs: Observation, u: tuple[float, float, float], holo: bool) -> float:
-    """How fast the robot moves the way it drives: its velocity along its command (a holonomic
-    robot's world-frame (vx, vy); a unicycle's heading, signed as its forward speed). Speed
-    alone let a leader pressed against something count as moving while it slid sideways to
-    and fro (`--replay 16:189`: still for 150 s, its wedge timer reset every 0.8 s)."""
-    if holo:
-        return (obs.vel[0] * u[0] + obs.vel[1] * u[1]) / math.hypot(u[0], u[1])
-    forward = obs.vel[0] * math.cos(obs.pose[2]) + obs.vel[1] * math.sin(obs.pose[2])
-    return forward if u[0] >= 0.0 else -forward
 
 
 def evidence(view: View) -> float:
