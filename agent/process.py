@@ -77,6 +77,7 @@ from agent.engine import EngineEvent, RoleEngine, StepResult, Transition
 from agent.inbound import PEER_LOST, RobotInbound
 from agent.latency import Histogram
 from agent.liveness import Change, Liveness, lease_s
+from agent.timeline import TickClock, TickPhases
 from netem.bus import LossyBus
 from netem.heard import HeardReach
 from netem.link import LinkCounters
@@ -101,6 +102,7 @@ from wire.team import (
     REPORT_LATENCY,
     REPORT_PEER_BACK,
     REPORT_PEER_LOST,
+    REPORT_PHASE,
     REPORT_SENT_BY_NAME,
     REPORT_STATE,
     REPORT_TRANSITION,
@@ -225,10 +227,12 @@ def _short(text: str) -> str:
 class _ProbedBus:
     """A bus whose subscriptions time each probed State from its send to its arrival in this
     process: the bus's ``arrival_wall_s`` (stamped by its receiving thread) if it has one, or
-    else the clock when the handler runs."""
+    else the clock when the handler runs; ``timed(sent_wall_s, latency_s)`` gets each."""
 
-    def __init__(self, inner: TeamBus, hist: Histogram, clock: Callable[[], float]) -> None:
-        self._inner, self._hist, self._clock = inner, hist, clock
+    def __init__(
+        self, inner: TeamBus, timed: Callable[[float, float], None], clock: Callable[[], float]
+    ) -> None:
+        self._inner, self._timed, self._clock = inner, timed, clock
 
     def publish(self, key: str, msg: Any) -> None:
         self._inner.publish(key, msg)
@@ -239,7 +243,8 @@ class _ProbedBus:
         def timed(key: str, msg: Any) -> None:
             if type(msg) is State and PROBE_KEY in msg.data:
                 arrived_s = getattr(inner, "arrival_wall_s", None) or self._clock()
-                self._hist.add(arrived_s - float(msg.data[PROBE_KEY]))
+                sent_s = float(msg.data[PROBE_KEY])
+                self._timed(sent_s, arrived_s - sent_s)
             handler(key, msg)
 
         return inner.subscribe(key_expr, timed, wake=wake)
@@ -281,8 +286,10 @@ class RobotProcess:
         self._wall = wall_clock
         self._on_step = on_step
         self.latency = Histogram()
+        self.clock = TickClock(cfg.rtf)
+        self.phases = TickPhases(self.clock)
         self.inbound = RobotInbound(cfg.robot, engine.peers, cfg.rtf)
-        inner = _ProbedBus(bus, self.latency, wall_clock) if cfg.probe else bus
+        inner = _ProbedBus(bus, self._timed, wall_clock) if cfg.probe else bus
         self.lossy = LossyBus(_Admitted(inner, self._admit), netem, cfg.robot)
         self.reach = HeardReach(cfg.robot, dict(cfg.comm_range_m))
         self.liveness = Liveness(engine.peers, cfg.deadline_s)
@@ -303,6 +310,7 @@ class RobotProcess:
             "obs_skipped": 0,
         }
         self._obs_wall_s: float | None = None  # when the latest observation arrived
+        self._obs_arrived_s = self._cmd_wall_s = 0.0  # the same by the wall clock; its command
         self._backlog: Observation | None = None  # the newest observation while catching up
         self.exit_code = 0
         self.step_s_max = self.step_s_total = 0.0  # wall time inside steps, for the benchmark
@@ -463,6 +471,10 @@ class RobotProcess:
         pose = msg.pose if type(msg) is State else None
         return self.reach.admits(msg.sender, pose)
 
+    def _timed(self, sent_wall_s: float, latency_s: float) -> None:
+        self.latency.add(latency_s)
+        self.phases.peer(sent_wall_s, latency_s)
+
     def _on_peer(self, key: str, msg: Any) -> None:
         if self._own(key, msg):
             return  # our own, back from the bus
@@ -480,6 +492,8 @@ class RobotProcess:
         if not self._started.is_set():
             self._started.set()
             self._cpu0_s, self._wall0_s = time.process_time(), time.monotonic()
+        self._obs_arrived_s = getattr(self.bus, "arrival_wall_s", 0.0) or self._wall()
+        self.clock.observed(obs.t_s, self._obs_arrived_s)
         if self._backlog is not None:  # catching up after a stall: keep only the newest
             self.counters["obs_skipped"] += 1
             if obs.t_s >= self._backlog.t_s:
@@ -505,9 +519,12 @@ class RobotProcess:
         self._step(obs)
 
     def _step(self, obs: Observation) -> None:
+        began_wall_s = self._wall()
         began = time.perf_counter()
         result = self._step_engine(obs)
         took_s = time.perf_counter() - began
+        if self.cfg.probe:
+            self.phases.stepped(self._obs_arrived_s, began_wall_s, self._cmd_wall_s)
         self.step_s_max = max(self.step_s_max, took_s)
         self.step_s_total += took_s
         if self._on_step is not None:
@@ -587,6 +604,7 @@ class RobotProcess:
                 now_s = result.command.t_s
                 self.reporter.state(now_s, state[0], dict(zip(mirror, state[1], strict=True)))
         self.bus.publish(cmd_key(team, me), result.command)
+        self._cmd_wall_s = self._wall()
         for t in result.transitions:
             self.reporter.transition(t)
         for e in result.events:
@@ -648,6 +666,8 @@ class RobotProcess:
         self.reporter.send(REPORT_SENT_BY_NAME, t_s, sent_by_name)
         if self.cfg.probe:
             self.reporter.send(REPORT_LATENCY, t_s, self.latency.to_data())
+            for name, hist in self.phases.histograms().items():
+                self.reporter.send(REPORT_PHASE + name, t_s, hist.to_data())
         self.reporter.send(REPORT_FINAL, t_s, self._final_counters())
 
     def _net_totals(self) -> tuple[LinkCounters, LinkCounters]:

@@ -9,7 +9,7 @@ import os
 import pytest
 
 from rolecast.perf.floor import Schedule, pacing_floor, zenoh_floor
-from rolecast.perf.team import report
+from rolecast.perf.team import against_floor, report
 
 
 def test_the_pacing_floor_runs_the_worlds_schedule_and_counts_as_the_world_does() -> None:
@@ -77,7 +77,16 @@ def test_the_report_puts_the_floor_under_the_teams_figures() -> None:
         "cores": 0.05,
         "rss_mb_mean": 40.0,
     }
-    text = report({**team, "floor": {"pacing": pacing, "zenoh": bare}})
+    row = {"samples": 10, "p50_ms": 2.0, "p99_ms": 9.0, "robot_p99_ms_max": 12.0}
+    against = against_floor(team, {"pacing": pacing, "zenoh": bare})
+    assert against is not None
+    assert (against["latency_p50_ratio"], against["latency_p99_ratio"]) == (1.25, 1.2)
+    assert against["overrun_points"] == 0.5 and against["meets"]["overrun"]
+    assert not against["meets"]["latency_p99"]  # 30 ms: above 10 ms, whatever the ratio
+    floor = {"pacing": pacing, "zenoh": bare}
+    text = report({**team, "phases": {"obs_to_cmd": row}, "floor": floor, "against_floor": against})
+    assert "observation in -> its command published: 2.0 / 9.0 (10; worst robot p99 12.0)" in text
+    assert "latency p50 1.25x the bare peers', p99 1.2x" in text
     assert "pacing loop alone on this machine: tick overrun rate 1.50%" in text
     assert "2 bare Zenoh peers at the team's heartbeat rate: latency p50 1.2 ms" in text
     assert "pacing loop beside them: tick overrun rate 3.00%" in text

@@ -68,6 +68,7 @@ REPORT_PEER_BACK = "peer_back"  # data: peer, wall_s
 REPORT_FINAL = "final"  # data: counters, and "n_reports" (this report's seq)
 REPORT_SENT_BY_NAME = "sent_by_name"  # data: message name -> count
 REPORT_LATENCY = "latency"  # data: histogram bucket index (str) -> count
+REPORT_PHASE = "phase_"  # + a phase's name (agent.timeline.TickPhases): a histogram as latency's
 REPORT_STATE = "task_state"  # data: encode_state(mode, mirrored variables)
 RESULT = "result"  # data: end_reason, t_s
 RESEND = "resend"  # from the world to one robot (dest): data "s<i>" -> report numbers to resend

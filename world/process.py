@@ -56,6 +56,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from agent.latency import Histogram
 from wire.body import (
     EVENT_GRASP_BROKEN,
     NO_OBJECT,
@@ -148,6 +149,9 @@ class WorldOutcome:
     bus: dict[str, int] = field(default_factory=dict)  # the world's ZenohBus counters
     usage: dict[str, Any] = field(default_factory=dict)  # the world's CPU and memory
     receive_drops: dict[str, int] = field(default_factory=dict)  # frames its checks dropped
+    # Wall time from a tick's publication to each robot's command for it, and to the last one.
+    tick_to_cmd: Histogram = field(default_factory=Histogram)
+    tick_to_all: Histogram = field(default_factory=Histogram)
 
 
 @dataclass
@@ -188,6 +192,7 @@ class WorldProcess:
         self._pending: dict[int, Command] = {}
         self._tick_s = 0.0
         self._published_at = 0.0
+        self._published_wall_s = 0.0  # the same, by the wall clock (robots stamp theirs so)
         self._answered = asyncio.Event()
         self._ready_event = asyncio.Event()
         self._stopping = False
@@ -311,6 +316,7 @@ class WorldProcess:
         for robot, o in obs.items():
             self.bus.publish(obs_key(team, robot), o)
         self._published_at = asyncio.get_running_loop().time()
+        self._published_wall_s = time.time()
         if step and asyncio.get_running_loop().time() - pacer.deadline(step) > pacer.tolerance_s:
             out.late_ticks += 1
         out.ticks += 1
@@ -383,14 +389,20 @@ class WorldProcess:
         latest_s = -1.0 if body is None else body.answered_s
         if not self.inbound.command(key, msg, self.world.t_s, latest_s) or body is None:
             return
+        this_tick = msg.t_s == self._tick_s
+        since_s = (getattr(self.bus, "arrival_wall_s", 0.0) or time.time()) - self._published_wall_s
+        if this_tick:
+            self.outcome.tick_to_cmd.add(since_s)
         body.answered_s = msg.t_s
         self.outcome.answered_at_s[msg.sender] = msg.t_s
         self._pending[msg.sender] = msg
         if body.silent:
             body.silent = False
             log.warning("world: robot %d answers again", msg.sender)
-        if self._all_answered():
+        if self._all_answered() and not self._answered.is_set():
             self._answered.set()
+            if this_tick:
+                self.outcome.tick_to_all.add(since_s)
 
     def _on_alive(self, key: str, alive: bool) -> None:
         robot = self.inbound.token(key)

@@ -76,7 +76,45 @@ def measure(
         result["secured"] = figures(secured, path, len(ids))
     if floor_s is not None:
         result["floor"] = floor(result, sc.dt_s / rtf, sc.sense_every_steps, floor_s, say)
+        result["against_floor"] = against_floor(result, result["floor"])
     return result
+
+
+# Against the floor measured in the same run (issue 18's targets for this 2-core machine).
+FLOOR_TARGETS = {
+    "latency_p99_ratio_max": 3.0,
+    "latency_p99_ms_max": 10.0,
+    "latency_p50_ratio_max": 1.3,
+    "overrun_points_max": 0.5,  # percentage points above the pacing loop alone
+    "team_cores_max": 0.7,
+    "robot_rss_mb_max": 45.0,
+}
+
+
+def against_floor(team: dict[str, Any], floor: dict[str, Any]) -> dict[str, Any] | None:
+    """The team's figures as ratios to (and differences from) the floor's, and which of
+    ``FLOOR_TARGETS`` they meet; None without a bare-peer floor."""
+    bare = floor.get("zenoh")
+    if not bare or "error" in bare or not bare["latency_p50_ms"] or not team["latency_p50_ms"]:
+        return None
+    p50 = team["latency_p50_ms"] / bare["latency_p50_ms"]
+    p99 = team["latency_p99_ms"] / bare["latency_p99_ms"]
+    points = round((team["overrun_rate"] - floor["pacing"]["overrun_rate"]) * 100, 6)
+    t = FLOOR_TARGETS
+    return {
+        "latency_p50_ratio": round(p50, 2),
+        "latency_p99_ratio": round(p99, 2),
+        "overrun_points": round(points, 2),
+        "cores_ratio": round(team["team_cores"] / bare["cores"], 2) if bare["cores"] else None,
+        "meets": {
+            "latency_p99": p99 <= t["latency_p99_ratio_max"]
+            and team["latency_p99_ms"] <= t["latency_p99_ms_max"],
+            "latency_p50": p50 <= t["latency_p50_ratio_max"],
+            "overrun": points <= t["overrun_points_max"],
+            "team_cpu": team["team_cores"] <= t["team_cores_max"],
+            "robot_rss": team["robot_rss_mb_max"] <= t["robot_rss_mb_max"],
+        },
+    }
 
 
 def floor(
@@ -138,6 +176,7 @@ def figures(summary: dict[str, Any], path: Path, robots: int) -> dict[str, Any]:
         "latency_p50_ms": team["latency"]["p50_ms"],
         "latency_p99_ms": team["latency"]["p99_ms"],
         "commands_late": sum(team["commands_late"].values()),
+        "phases": team["phases"],
         "cores": os.cpu_count() or 1,
         "load_avg_1m": round(os.getloadavg()[0], 2),
         "targets": TARGETS,
@@ -180,11 +219,37 @@ def report(r: dict[str, Any]) -> str:
             f"  robot-to-robot latency p50 {r['latency_p50_ms']} ms ({mark('latency_p50')}), "
             f"p99 {r['latency_p99_ms']} ms ({mark('latency_p99')}) over "
             f"{r['latency_samples']} state messages (upper bucket edges, <= 15% high)",
+            *_phase_lines(r.get("phases") or {}),
             f"  machine: {r['cores']} cores, load average {r['load_avg_1m']} at the end",
             *_secured_lines(r.get("secured")),
             *_floor_lines(r.get("floor")),
+            *_against_lines(r.get("against_floor")),
         ]
     )
+
+
+PHASE_TEXT = {
+    "tick_to_cmd": "world: tick published -> a robot's command in",
+    "tick_to_all": "world: tick published -> its last command in (the burst)",
+    "obs_to_step": "robot: observation in -> its step starts",
+    "obs_to_cmd": "robot: observation in -> its command published",
+    "peer_burst": "peer latency, sent in the tick's first 30 %",
+    "peer_quiet": "peer latency, sent in the rest of the tick",
+}
+
+
+def _phase_lines(phases: dict[str, Any]) -> list[str]:
+    if not phases:
+        return []
+    lines = ["  where a tick's time goes (ms, p50 / p99, samples; robots' worst own p99):"]
+    for name, text in PHASE_TEXT.items():
+        row = phases.get(name)
+        if row is None:
+            continue
+        worst = row.get("robot_p99_ms_max")
+        tail = "" if worst is None else f"; worst robot p99 {worst}"
+        lines.append(f"    {text}: {row['p50_ms']} / {row['p99_ms']} ({row['samples']}{tail})")
+    return lines
 
 
 def _secured_lines(r: dict[str, Any] | None) -> list[str]:
@@ -196,6 +261,20 @@ def _secured_lines(r: dict[str, Any] | None) -> list[str]:
         f"world {r['world_cpu_share']:.1%}, whole team {r['team_cores']:.2f} cores; RSS per "
         f"robot mean {r['robot_rss_mb_mean']} MB; latency p50 {r['latency_p50_ms']} ms, p99 "
         f"{r['latency_p99_ms']} ms over {r['latency_samples']} state messages"
+    ]
+
+
+def _against_lines(r: dict[str, Any] | None) -> list[str]:
+    if r is None:
+        return []
+    met = [name for name, ok in r["meets"].items() if ok]
+    missed = [name for name, ok in r["meets"].items() if not ok]
+    return [
+        f"  team against the floor: latency p50 {r['latency_p50_ratio']}x the bare peers', "
+        f"p99 {r['latency_p99_ratio']}x; overrun {r['overrun_points']:+.2f} points above the "
+        f"pacing loop alone; cores {r['cores_ratio']}x the bare peers'",
+        f"  targets against the floor met: {', '.join(met) or 'none'}; missed: "
+        f"{', '.join(missed) or 'none'}",
     ]
 
 

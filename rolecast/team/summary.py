@@ -35,6 +35,7 @@ from agent.engine import EngineEvent, RoleEngine, Transition
 from agent.latency import Histogram
 from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.process import HEARTBEAT_PERIOD_S
+from agent.timeline import PHASES
 from netem.faults import loss_kinds_text
 from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
@@ -46,6 +47,7 @@ from wire.team import (
     REPORT_LATENCY,
     REPORT_PEER_BACK,
     REPORT_PEER_LOST,
+    REPORT_PHASE,
     REPORT_SENT_BY_NAME,
     REPORT_STATE,
     REPORT_TRANSITION,
@@ -167,14 +169,21 @@ class Collector:
             rows.append([round(e.t_s, 6), e.sender, e.data.get("peer"), what, e.data.get("wall_s")])
         return sorted(rows, key=lambda r: (float(str(r[0])), int(str(r[1]))))
 
-    def latency(self) -> Histogram:
-        """Every robot's latency histogram, merged."""
+    def latency(self, name: str = REPORT_LATENCY) -> Histogram:
+        """Every robot's latency histogram (or the one of report `name`), merged."""
         hist = Histogram()
-        for robot in self.reports:
-            event = self._last(robot, REPORT_LATENCY)
-            if event is not None:
-                hist.merge(Histogram.from_data(event.data))
+        for one in self.latencies(name).values():
+            hist.merge(one)
         return hist
+
+    def latencies(self, name: str) -> dict[int, Histogram]:
+        """Each robot's histogram of report `name` (``REPORT_LATENCY``, a ``REPORT_PHASE``)."""
+        hists = {}
+        for robot in self.reports:
+            event = self._last(robot, name)
+            if event is not None:
+                hists[robot] = Histogram.from_data(event.data)
+        return hists
 
 
 EDGE_KINDS = frozenset(k.value for k in EdgeKind)
@@ -269,7 +278,6 @@ def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str
         for k in ("sent", "delivered", "dropped", "duplicated")
     }
     hist = collector.latency()
-    p50, p99 = hist.percentile_s(0.5), hist.percentile_s(0.99)
     return {
         "rtf": cfg.rtf,
         "robots": robots,
@@ -292,12 +300,38 @@ def _team(cfg: WorldConfig, out: WorldOutcome, collector: Collector) -> dict[str
         "net": net,
         "step_ms_max": {str(r): collector.final(r).get("step_ms_max") for r in robots},
         "step_ms_mean": {str(r): collector.final(r).get("step_ms_mean") for r in robots},
-        "latency": {
-            "samples": hist.total,
-            "p50_ms": None if p50 is None else round(p50 * 1e3, 4),
-            "p99_ms": None if p99 is None else round(p99 * 1e3, 4),
-        },
+        "latency": percentiles(hist),
+        "phases": _phases(out, collector),
     }
+
+
+def percentiles(hist: Histogram) -> dict[str, Any]:
+    """A histogram's sample count, p50 and p99 (ms; None when it is empty)."""
+    p50, p99 = hist.percentile_s(0.5), hist.percentile_s(0.99)
+    return {
+        "samples": hist.total,
+        "p50_ms": None if p50 is None else round(p50 * 1e3, 4),
+        "p99_ms": None if p99 is None else round(p99 * 1e3, 4),
+    }
+
+
+def _phases(out: WorldOutcome, collector: Collector) -> dict[str, Any]:
+    """Where a tick's time went (``agent.timeline``): the world's wait from a tick's
+    publication to each command and to the last one, and the robots' phases, merged, with the
+    highest of the robots' own p99 for each."""
+    rows: dict[str, Any] = {
+        "tick_to_cmd": percentiles(out.tick_to_cmd),
+        "tick_to_all": percentiles(out.tick_to_all),
+    }
+    for name in PHASES:
+        hists = collector.latencies(REPORT_PHASE + name)
+        merged = Histogram()
+        for one in hists.values():
+            merged.merge(one)
+        p99s = [p for one in hists.values() if (p := one.percentile_s(0.99)) is not None]
+        worst = round(max(p99s) * 1e3, 4) if p99s else None
+        rows[name] = {**percentiles(merged), "robot_p99_ms_max": worst}
+    return rows
 
 
 LOST = "Lost"
