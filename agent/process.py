@@ -13,14 +13,17 @@ command. So a message sent at tick k reaches a peer's engine at tick k+1 at the 
 bench mode, and the world knows that a robot whose command came in has sent its messages too.
 Handlers run on the loop thread (``ZenohBus`` hands each batch of samples over there), so a
 step is never interrupted by a message. Peer messages do not wake the loop (``wake=False``):
-they are only used at the next step, and are taken in either when the robot's heartbeat timer
-wakes it mid-tick or, at the latest, just before the next observation.
+they are only used at the next step, and are taken in when the robot's heartbeat timer wakes
+it mid-tick and late in each tick (``FLUSH_PHASE`` of the world's schedule, as
+``agent.timeline.TickClock`` estimates it), so that what an observation waits behind is only
+what arrived after that; at the latest, they are taken in just before the next observation.
 
 *Failure detection* (``agent.liveness``). Every robot declares a liveliness token and watches
 its peers' tokens; its State broadcasts are its heartbeats, checked against a deadline in sim
 time. A task whose engine broadcasts no states (``state_period_s=None``) gets heartbeat States
 from the shell instead (every ``heartbeat_period_s`` of sim time, each robot at its own phase
-of the tick, so that the team's heartbeats do not all land while every robot is stepping),
+of the world's tick, after the burst of steps, so that the team's heartbeats do not land while
+every robot is stepping),
 through the same lossy layer; they are not handed to its engine (in bench mode it never sees a
 State either), and their link counters are reported apart. A lost
 peer is logged, reported on the trace key, forgotten by the engine and announced to the role
@@ -131,6 +134,10 @@ STALL_WALL_S = 0.5  # wall time between two observations after which the robot w
 UNIQUE_WALL_S = 0.5  # wall time to hear of another process with this id before joining
 EXIT_DUPLICATE = 2
 CATCH_UP_WALL_S = 0.2  # then this long taking in the backlog before the next step
+# Phases of the world's tick (``agent.timeline.TickClock``): heartbeats go out over the quiet
+# part, after the burst of steps, and peer traffic is taken in before the next observation.
+BEAT_FIRST, BEAT_LAST = 0.35, 0.75
+FLUSH_PHASE = 0.85
 
 
 class TeamBus(Protocol):
@@ -215,9 +222,9 @@ def _due(inbox: list[PeerMessage], now_s: float) -> tuple[list[PeerMessage], lis
 
 
 def _phase(robot: int, peers: tuple[int, ...]) -> float:
-    """This robot's heartbeat phase, a fraction of the tick in [0.4, 0.9)."""
+    """This robot's heartbeat phase, a fraction of the tick in [BEAT_FIRST, BEAT_LAST)."""
     team = sorted({robot, *peers})
-    return 0.4 + 0.5 * team.index(robot) / len(team)
+    return BEAT_FIRST + (BEAT_LAST - BEAT_FIRST) * team.index(robot) / len(team)
 
 
 def _short(text: str) -> str:
@@ -308,7 +315,10 @@ class RobotProcess:
             "from_lost": 0,
             "stalls": 0,
             "obs_skipped": 0,
+            "peer_in": 0,  # peer messages taken in from the bus
+            "peer_in_step": 0,  # ... while a step was under way (none: see _flush_late)
         }
+        self._stepping = False
         self._obs_wall_s: float | None = None  # when the latest observation arrived
         self._obs_arrived_s = self._cmd_wall_s = 0.0  # the same by the wall clock; its command
         self._backlog: Observation | None = None  # the newest observation while catching up
@@ -329,8 +339,7 @@ class RobotProcess:
         self._beats = 0
         self._beat_pending: tuple[asyncio.TimerHandle, Observation] | None = None
         self._beat_phase = _phase(cfg.robot, engine.peers)
-        self._last_obs_wall_s: float | None = None
-        self._obs_interval_wall_s = 0.0  # smoothed wall time between observations
+        self._flush_pending: asyncio.TimerHandle | None = None
         self._started = asyncio.Event()
         # Ordered by start time: of two processes with one id, the later one gives way.
         self._instance = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"
@@ -463,6 +472,8 @@ class RobotProcess:
         return getattr(msg, "sender", None) == me and robot_of(key) == me
 
     def _admit(self, key: str, msg: Any) -> bool:
+        self.counters["peer_in"] += 1  # decoded and handed over by the bus just now
+        self.counters["peer_in_step"] += self._stepping
         # Our own messages pass, as in bench mode, where the lossy layer sees them too.
         if self._own(key, msg):
             return True
@@ -521,7 +532,11 @@ class RobotProcess:
     def _step(self, obs: Observation) -> None:
         began_wall_s = self._wall()
         began = time.perf_counter()
-        result = self._step_engine(obs)
+        self._stepping = True
+        try:
+            result = self._step_engine(obs)
+        finally:
+            self._stepping = False
         took_s = time.perf_counter() - began
         if self.cfg.probe:
             self.phases.stepped(self._obs_arrived_s, began_wall_s, self._cmd_wall_s)
@@ -547,6 +562,7 @@ class RobotProcess:
         self._send(result)
         if self._own_heartbeat:
             self._heartbeat(obs)
+        self._flush_late(now_s)
         self.counters["steps"] += 1
         return result
 
@@ -554,28 +570,48 @@ class RobotProcess:
         """Send this step's heartbeat if one is due, at this robot's phase of the tick.
 
         The whole team steps at once on each tick's observations; heartbeats sent then would
-        all arrive while every robot is busy. Each robot sends its own a fraction of the wall
-        time between observations later (robots spread evenly over the tick's second half),
-        so they cross a quiet network. The stamp is still the step's sim time.
+        all arrive while every robot is busy. Each robot sends its own at its phase of the
+        world's tick (robots spread evenly over the tick's second half), timed from the
+        tick's publication (``agent.timeline.TickClock``), not from this robot's step, which
+        the burst itself delays. A beat whose time had not come by the next observation
+        (the robot ran late) gives way to that tick's, at its phase: never sent in the burst.
+        The stamp is still the step's sim time.
         """
-        wall_s = time.monotonic()
-        if self._last_obs_wall_s is not None:
-            gap_s = min(wall_s - self._last_obs_wall_s, HOLD_MAX_S)
-            smooth = self._obs_interval_wall_s
-            self._obs_interval_wall_s = gap_s if smooth == 0.0 else 0.8 * smooth + 0.2 * gap_s
-        self._last_obs_wall_s = wall_s
-        if self._beat_pending is not None:  # the last one is still waiting: send it now
-            handle, late = self._beat_pending
-            handle.cancel()
-            self._beat(late)
-        if obs.t_s < self._next_beat_s:
+        pending = self._beat_pending
+        if pending is not None:
+            pending[0].cancel()
+            self._beat_pending = None
+        elif obs.t_s < self._next_beat_s:
             return
         self._next_beat_s = obs.t_s + self.cfg.heartbeat_period_s
-        delay_s = self._beat_phase * self._obs_interval_wall_s
+        delay_s = self._until_phase(obs.t_s, self._beat_phase)
         if self._loop is None or delay_s <= 0.0:
             self._beat(obs)
         else:
             self._beat_pending = (self._loop.call_later(delay_s, self._beat, obs), obs)
+
+    def _until_phase(self, t_s: float, phase: float) -> float:
+        """Wall seconds from now to `phase` (0..1) of tick `t_s` (0 if unknown or past)."""
+        clock = self.clock
+        if not clock.ready:
+            return 0.0
+        due_s = clock.published_s(t_s) + phase * clock.tick_wall_s()
+        return max(0.0, due_s - self._wall())
+
+    def _flush_late(self, t_s: float) -> None:
+        """Take in the tick's peer traffic late in the tick, while the team is idle, rather than
+        on the next observation, when every robot is busy and the world waits for them."""
+        if self._flush_pending is not None:
+            self._flush_pending.cancel()
+            self._flush_pending = None
+        delay_s = self._until_phase(t_s, FLUSH_PHASE)
+        if self._loop is not None and delay_s > 0.0:
+            self._flush_pending = self._loop.call_later(delay_s, self._flush_now)
+
+    def _flush_now(self) -> None:
+        self._flush_pending = None
+        if not self._done.is_set():
+            self.bus.flush()
 
     def _beat(self, obs: Observation) -> None:
         self._beat_pending = None
@@ -702,15 +738,17 @@ class RobotProcess:
             "mode": engine.mode,
             **self.inbound.counters(),
             **({"out_of_range": self.reach.dropped} if self.cfg.comm_range_m else {}),
-            "decode_errors": _decode_errors(self.bus),
+            "decode_errors": _bus_stat(self.bus, "decode_errors"),
+            # peer messages the bus decoded in front of an observation (its step waited)
+            "peer_ahead_of_obs": _bus_stat(self.bus, "ahead_of_wake"),
             "n_reports": self.reporter.sent + 1,  # this final report included
         }
 
 
-def _decode_errors(bus: TeamBus) -> int:
-    """The frames this robot's bus could not decode (0 for a bus that does not count)."""
+def _bus_stat(bus: TeamBus, name: str) -> int:
+    """One of the bus's counters (``wire.zenoh_bus.BusStats``; 0 for a bus without them)."""
     stats = getattr(bus, "stats", None)
-    return int(getattr(stats, "decode_errors", 0))
+    return int(getattr(stats, name, 0))
 
 
 async def run_robot(

@@ -300,6 +300,9 @@ class BusStats:
     handler_errors: int  # handlers that raised (logged, the batch goes on)
     alive_changes: int  # liveliness changes delivered
     wakeups: int  # times a Zenoh thread woke the loop
+    # wake=False samples delivered in front of a waking one in the same pass: work that one
+    # (a robot's observation, say) waited behind
+    ahead_of_wake: int = 0
 
 
 # --- the inbox between Zenoh threads and the loop ---------------------------------------
@@ -321,6 +324,7 @@ class _Inbox:
         self._scheduled = False
         self.drain: Callable[[], None] = lambda: None
         self.received = self.oversize = self.overflow_dropped = self.wakeups = 0
+        self.ahead_of_wake = 0
 
     def push_data(self, sub: _Subscription, key: str, payload: bytes, wake: bool) -> None:
         """Queue one sample (Zenoh thread); wake the loop for it only if `wake`."""
@@ -372,6 +376,7 @@ class _Inbox:
         with self._lock:
             batch = [self._data.popleft() for _ in range(min(limit, len(self._data)))]
             self._bytes -= sum(len(item[2]) for item in batch)
+            self.ahead_of_wake += _ahead_of_wake(batch)
             batch.extend(self._alive)
             self._alive.clear()
             more = bool(self._data)
@@ -390,10 +395,11 @@ def _undeclare(entity: Any) -> None:
 class _Subscription:
     """A Zenoh subscriber and what the loop does with each thing it receives."""
 
-    __slots__ = ("closed", "deliver", "entity")
+    __slots__ = ("closed", "deliver", "entity", "wakes")
 
-    def __init__(self, deliver: Callable[[str, Any], None]) -> None:
+    def __init__(self, deliver: Callable[[str, Any], None], *, wakes: bool = True) -> None:
         self.deliver = deliver
+        self.wakes = wakes  # its samples wake the loop (``subscribe(..., wake=...)``)
         self.closed = False
         self.entity: Any = None
 
@@ -565,6 +571,7 @@ class ZenohBus:
             handler_errors=self._handler_errors,
             alive_changes=self._alive_changes,
             wakeups=wakeups,
+            ahead_of_wake=self._inbox.ahead_of_wake,
         )
 
     # publishing
@@ -612,7 +619,7 @@ class ZenohBus:
         arrival order, until a sample that does wake it (for messages that are only consumed
         at the next step anyway, such as a robot's peer traffic before its next observation).
         """
-        sub = _Subscription(self._decoding(handler))
+        sub = _Subscription(self._decoding(handler), wakes=wake)
         inbox = self._inbox
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread: hand over and return
@@ -727,6 +734,15 @@ class ZenohBus:
             entities.clear()  # dropped here, after the session, not on the loop thread
 
         return await _bounded_in_thread(close_all, timeout_s, "zenoh-close")
+
+
+def _ahead_of_wake(batch: list[_Item]) -> int:
+    """How many samples of wake=False subscriptions come before the last waking one."""
+    last = 0
+    for i, item in enumerate(batch):
+        if item[0].wakes:
+            last = i
+    return sum(1 for item in batch[:last] if not item[0].wakes)
 
 
 # --- the router -------------------------------------------------------------------------

@@ -249,6 +249,12 @@ def _phase_lines(phases: dict[str, Any]) -> list[str]:
         worst = row.get("robot_p99_ms_max")
         tail = "" if worst is None else f"; worst robot p99 {worst}"
         lines.append(f"    {text}: {row['p50_ms']} / {row['p99_ms']} ({row['samples']}{tail})")
+    peer = phases.get("peer_traffic")
+    if peer:
+        lines.append(
+            f"    peer messages taken in {peer['peer_in']}: decoded while an observation "
+            f"waited behind them {peer['peer_ahead_of_obs']}, during a step {peer['peer_in_step']}"
+        )
     return lines
 
 

@@ -331,6 +331,11 @@ def _phases(out: WorldOutcome, collector: Collector) -> dict[str, Any]:
         p99s = [p for one in hists.values() if (p := one.percentile_s(0.99)) is not None]
         worst = round(max(p99s) * 1e3, 4) if p99s else None
         rows[name] = {**percentiles(merged), "robot_p99_ms_max": worst}
+    finals = [collector.final(r) for r in collector.reports]
+    rows["peer_traffic"] = {  # peer messages taken in, and how many in a tick's critical path
+        name: sum(int(f.get(name, 0)) for f in finals)
+        for name in ("peer_in", "peer_ahead_of_obs", "peer_in_step")
+    }
     return rows
 
 
