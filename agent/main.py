@@ -27,7 +27,7 @@ from agent.process import RobotConfig, run_robot
 from agent.spec import EngineSpec
 from netem.faults import NetemConfig
 from netem.net import Netem
-from wire.zenoh_bus import ZenohOpenError, ZenohSettings
+from wire.zenoh_bus import ZenohOpenError, ZenohSettings, robot_runtime
 
 LOG_FORMAT = "%(asctime)s.%(msecs)03d %(message)s"
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
@@ -57,6 +57,7 @@ def run(launch: RobotLaunch) -> int:
     # What exists now lives as long as the process: keep it out of the collector's full
     # passes, which otherwise stall a step for milliseconds now and then.
     gc.freeze()
+    robot_runtime()
     return asyncio.run(run_robot(launch.settings, launch.cfg, engine, netem))
 
 

@@ -316,7 +316,7 @@ class RobotProcess:
             "stalls": 0,
             "obs_skipped": 0,
             "peer_in": 0,  # peer messages taken in from the bus
-            "peer_in_step": 0,  # ... while a step was under way (none: see _flush_late)
+            "peer_in_step": 0,  # ... while a step was under way (nothing drains the bus then)
         }
         self._stepping = False
         self._obs_wall_s: float | None = None  # when the latest observation arrived

@@ -7,8 +7,8 @@ while twenty robots and their Zenoh threads wake on two cores at once. The robot
 publication time of each tick as the earliest arrival it has seen, projected along the
 schedule (``offset = min(arrival - t_s / rtf)``, allowed to move later by ``CREEP_WALL_S`` an
 observation, should the world fall behind for good), so that what it times from a tick does
-not move with its own lateness. Without a known rtf the ratio is estimated from the
-observations' spacing.
+not move with its own lateness. Without a known rtf the ratio is estimated from the wall time
+the run has taken so far per second of sim time.
 
 *Phases* (``TickPhases``, kept only when probing, for ``rolecast bench team``): histograms of
 the wall time from an observation's arrival in this process (stamped by the bus's receiving
@@ -32,7 +32,9 @@ class TickClock:
     def __init__(self, rtf: float | None) -> None:
         self._wall_per_sim = 1.0 / rtf if rtf else None
         self._offset_s: float | None = None  # wall time of sim time 0
-        self._last: tuple[float, float] | None = None  # (t_s, arrived_wall_s)
+        self._rtf_known = bool(rtf)
+        self._first: tuple[float, float] | None = None  # (t_s, arrived_wall_s)
+        self._last: tuple[float, float] | None = None
         self.tick_sim_s: float | None = None  # sim time between two observations
 
     @property
@@ -43,11 +45,14 @@ class TickClock:
     def observed(self, t_s: float, arrived_wall_s: float) -> None:
         """Take in one observation's sim time and its arrival (wall clock)."""
         last, self._last = self._last, (t_s, arrived_wall_s)
+        if self._first is None:
+            self._first = (t_s, arrived_wall_s)
         if last is not None and t_s > last[0]:
             gap_s = t_s - last[0]
             self.tick_sim_s = gap_s if self.tick_sim_s is None else min(self.tick_sim_s, gap_s)
-            if self._wall_per_sim is None:
-                self._wall_per_sim = max(1e-6, (arrived_wall_s - last[1]) / gap_s)
+        if not self._rtf_known and t_s > self._first[0]:  # over all the run so far
+            span_s = (arrived_wall_s - self._first[1]) / (t_s - self._first[0])
+            self._wall_per_sim = max(1e-6, span_s)
         if self._wall_per_sim is None:
             return
         offset_s = arrived_wall_s - t_s * self._wall_per_sim

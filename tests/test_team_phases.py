@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from agent.timeline import CREEP_WALL_S, TickClock, TickPhases
 from rolecast.perf.team import measure
 
 REPO = Path(__file__).resolve().parents[1]
@@ -23,6 +24,42 @@ SECONDS = 5.0
 ROBOT_PHASES = ("obs_to_step", "obs_to_cmd")
 WORLD_PHASES = ("tick_to_cmd", "tick_to_all")
 PEER_PHASES = ("peer_burst", "peer_quiet")
+
+
+@pytest.mark.parametrize("rtf", [2.0, None])
+def test_the_tick_clock_finds_the_worlds_schedule_under_late_arrivals(rtf: float | None) -> None:
+    clock = TickClock(rtf)
+    assert not clock.ready and clock.phase(5.0) == 0.0
+    start_s, late_s = 1000.0, (0.004, 0.030, 0.001, 0.012, 0.050, 0.002)
+    for k, late in enumerate(late_s * 3):  # ticks every 0.2 s of sim time, 0.1 s of wall time
+        clock.observed(0.2 * k, start_s + 0.1 * k + late)
+    assert clock.ready and clock.tick_wall_s() == pytest.approx(
+        0.1, rel=0.3 if rtf is None else 1e-9
+    )
+    if rtf is not None:  # the earliest arrivals, give or take the creep: not the late ones
+        assert start_s + 0.001 <= clock.published_s(0.0) <= start_s + 0.002 + 3 * CREEP_WALL_S
+        assert clock.phase(clock.published_s(4.0) + 0.035) == pytest.approx(0.35)
+    if rtf is None:
+        return
+    # A world that fell behind for good is followed, a creep at a time.
+    t_s, wall_s = 10.0, start_s + 5.0 + 0.5
+    for k in range(400):
+        clock.observed(t_s + 0.2 * k, wall_s + 0.1 * k)
+    assert clock.published_s(t_s) == pytest.approx(wall_s, abs=0.01)
+
+
+def test_peer_latency_is_split_by_the_part_of_the_tick_it_was_sent_in() -> None:
+    clock = TickClock(2.0)
+    for k in range(3):
+        clock.observed(0.2 * k, 50.0 + 0.1 * k)
+    phases = TickPhases(clock)
+    phases.peer(50.2 + 0.01, 0.020)  # 10 % into a tick: the burst
+    phases.peer(50.2 + 0.06, 0.002)  # 60 %: the quiet part
+    phases.peer(50.2 + 0.09, 0.003)
+    phases.stepped(50.2, 50.201, 50.205)
+    assert (phases.peer_burst.total, phases.peer_quiet.total) == (1, 2)
+    assert phases.obs_to_step.percentile_s(0.5) == pytest.approx(0.001, rel=0.15)
+    assert phases.obs_to_cmd.percentile_s(0.5) == pytest.approx(0.005, rel=0.15)
 
 
 def _three_searchers(tmp: Path) -> Path:

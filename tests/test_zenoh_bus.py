@@ -12,6 +12,7 @@ import contextlib
 import os
 import re
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -28,6 +29,7 @@ from wire.bus import alive_key, event_key, state_key
 from wire.codec import SIZE_MAX_BYTES
 from wire.messages import BROADCAST, Event, State
 from wire.zenoh_bus import (
+    ROBOT_RUNTIME,
     ZenohBus,
     ZenohConfigError,
     ZenohOpenError,
@@ -35,6 +37,7 @@ from wire.zenoh_bus import (
     ZenohSettings,
     free_port,
     make_config,
+    robot_runtime,
     run_router,
     settings_from_env,
 )
@@ -465,6 +468,43 @@ async def test_a_client_without_a_router_fails_after_its_timeout(net: Net) -> No
     with pytest.raises(ZenohOpenError, match="client could not open"):
         await net.bus(settings)
     assert time.monotonic() - started < 3.0
+
+
+RX_THREADS = """
+import os, sys, time, zenoh
+from wire.zenoh_bus import ZenohSettings, make_config, robot_runtime
+if sys.argv[1] == "robot":
+    robot_runtime()
+hub = sys.argv[2]
+a = zenoh.open(make_config(ZenohSettings(listen=(hub,))))
+b = zenoh.open(make_config(ZenohSettings(connect=(hub,))))
+b.declare_subscriber("rc/t/**", lambda _sample: None)
+a.put("rc/t/x", b"1")
+time.sleep(1.0)
+names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")]
+print(sum(1 for n in names if n.startswith("rx-")), flush=True)
+b.close()
+a.close()
+os._exit(0)  # nothing of Zenoh's left to wait for at exit
+"""
+
+
+@pytest.mark.parametrize(("kind", "rx_threads"), [("robot", 1), ("default", 2)])
+def test_a_robot_processs_zenoh_receives_on_one_thread(kind: str, rx_threads: int) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    argv = [sys.executable, "-c", RX_THREADS, kind, endpoint(free_port())]
+    done = subprocess.run(argv, env=env, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout) == rx_threads
+
+
+def test_robot_runtime_leaves_a_zenoh_runtime_that_is_set_alone() -> None:
+    environ = {"ZENOH_RUNTIME": "(tx: (worker_threads: 2))"}
+    robot_runtime(environ)
+    assert environ == {"ZENOH_RUNTIME": "(tx: (worker_threads: 2))"}
+    empty: dict[str, str] = {}
+    robot_runtime(empty)
+    assert empty == {"ZENOH_RUNTIME": ROBOT_RUNTIME}
 
 
 def test_make_config_sets_explicit_endpoints_and_no_multicast() -> None:

@@ -110,6 +110,18 @@ RX_MESSAGE_MAX_BYTES = 16 * SIZE_MAX_BYTES
 CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
+# Zenoh's runtime in a robot process (and a bare peer of the benchmark's floor, which stands in
+# for one): one receiving worker thread rather than Zenoh's two. A robot's links carry a few
+# small messages a tick; a second thread only adds wake-ups and a thread stack to every one of
+# the team's processes (`rolecast bench team`, README). ZENOH_RUNTIME, when set, wins.
+ROBOT_RUNTIME = "(rx: (worker_threads: 1))"
+
+
+def robot_runtime(environ: dict[str, str] | None = None) -> None:
+    """Ask for the robot's Zenoh runtime in this process (before its first session)."""
+    (os.environ if environ is None else environ).setdefault("ZENOH_RUNTIME", ROBOT_RUNTIME)
+
+
 class ZenohConfigError(ValueError):
     """A setting or config file that is not valid for Zenoh."""
 

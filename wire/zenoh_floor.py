@@ -24,7 +24,7 @@ from typing import Any
 import zenoh
 
 from wire.team import usage
-from wire.zenoh_bus import ZenohSettings, make_config
+from wire.zenoh_bus import ZenohSettings, make_config, robot_runtime
 
 KEY = "rc/floor/beat/"
 STAMP = struct.Struct("<d")
@@ -33,6 +33,7 @@ STAMP = struct.Struct("<d")
 def run(args: argparse.Namespace) -> None:
     """Join the mesh, beat for args.seconds, write what was measured to args.out."""
     settings = ZenohSettings(listen=tuple(args.listen), connect=tuple(args.connect))
+    robot_runtime()  # a bare peer stands in for a robot: the same runtime
     session = zenoh.open(make_config(settings))
     mine = f"{KEY}{args.index}"
     latencies: list[float] = []

@@ -44,7 +44,7 @@ from rolecast.team.summary import Collector, summarize
 from scenarios import load_scenario, resolve_scenario
 from scenarios.schema import Scenario
 from wire.access import check_team
-from wire.zenoh_bus import ZenohSettings
+from wire.zenoh_bus import ZenohSettings, robot_runtime
 from world.process import TickHook, WorldConfig, run_world
 from world.sim import WorldSim
 
@@ -201,6 +201,7 @@ def robot(
     if record is None and rerun_url is None:
         exec_robot(launch)  # does not return
     engine, netem = spec.build(), Netem(net, launch.netem_seed)
+    robot_runtime()
     rec_id = recording_id or default_recording_id(sc.team, opts.seed)
     with recorder_for(record, rec_id, sc, rerun_url) as recorder:
         hook = None if recorder is None else robot_hook(recorder, engine, netem)
