@@ -117,9 +117,9 @@ def team(
         False, help="Also run the same team secured (mTLS, access control) and measure it."
     ),
 ) -> None:
-    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency
-    (with --secure, the secured team's too); then the floor: the same pacing and bare Zenoh
-    peers on this machine without the team."""
+    """A 21-process team at 10 Hz: world overrun, robot CPU and RSS, robot-to-robot latency,
+    where a tick's time goes (with --secure, the secured team's too); then the floor: the same
+    pacing and bare Zenoh peers on this machine without the team, and the team against it."""
     from rolecast.perf.team import measure, report
 
     def say(line: str) -> None:

@@ -17,7 +17,14 @@ Then, unless ``floor_s`` is None, the benchmark measures the machine without the
 (``rolecast.perf.floor``): the world's pacing loop alone, and bare Zenoh peers beating at the
 team's measured heartbeat rate with its heartbeat's size, and the pacing loop again beside
 them. A figure the team misses while the floor misses it too is the machine's, not the
-team's.
+team's; ``against_floor`` gives the team's figures as ratios to the floor's, with the targets
+for this 2-core machine (``FLOOR_TARGETS``).
+
+Where a tick's time goes (``phases``, from ``agent.timeline`` and the world): the world's wait
+from a tick's publication to each command and to the last, each robot's time from an
+observation's arrival to its step and to its command, peer latency by the part of the tick a
+message was sent in (burst or quiet), and how many peer messages were decoded in front of an
+observation or during a step.
 """
 
 from __future__ import annotations
