@@ -78,7 +78,6 @@ from typing import Any, Protocol
 
 from agent.engine import EngineEvent, RoleEngine, StepResult, Transition
 from agent.inbound import PEER_LOST, RobotInbound
-from agent.latency import Histogram
 from agent.liveness import Change, Liveness, lease_s
 from agent.timeline import TickClock, TickPhases
 from netem.bus import LossyBus
@@ -98,6 +97,7 @@ from wire.bus import (
     state_key,
 )
 from wire.guard import SPOOFED
+from wire.latency import Histogram
 from wire.messages import STR_LEN_MAX, Event, PeerMessage, Scalar, State
 from wire.team import (
     REPORT_EVENT,

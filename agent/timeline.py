@@ -13,13 +13,13 @@ the run has taken so far per second of sim time.
 *Phases* (``TickPhases``, kept only when probing, for ``rolecast bench team``): histograms of
 the wall time from an observation's arrival in this process (stamped by the bus's receiving
 thread) to the start of its step and to the publication of its command, and of peer latency
-(``agent.latency``) split by when in the tick the message was sent: in the tick's *burst* (the
+(``wire.latency``) split by when in the tick the message was sent: in the tick's *burst* (the
 first ``BURST_SHARE`` of the tick, when the team steps) or in the quiet rest of it.
 """
 
 from __future__ import annotations
 
-from agent.latency import Histogram
+from wire.latency import Histogram
 
 CREEP_WALL_S = 0.002  # per observation: how fast the estimate follows a world that slipped
 BURST_SHARE = 0.3  # the first 30 % of a tick: every robot steps then

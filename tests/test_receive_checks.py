@@ -10,7 +10,6 @@ from typing import Any
 import pytest
 
 from agent.inbound import PEER_LOST, RobotInbound
-from agent.latency import Histogram
 from agent.process import RobotConfig, RobotProcess
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
@@ -37,6 +36,7 @@ from wire.guard import (
     horizon_s,
     plain_id,
 )
+from wire.latency import Histogram
 from wire.messages import SEQ_MAX, Ack, Event, State
 from wire.team import (
     REPORT_FINAL,

@@ -10,7 +10,6 @@ import pytest
 
 from agent.automaton.model import EdgeKind
 from agent.engine import RoleEngine, Transition
-from agent.latency import Histogram, upper_edge_s
 from agent.liveness import Liveness, heartbeat_deadline_s
 from agent.process import HOLD_MAX_S, _due
 from netem.faults import LinkFaults, NetemConfig
@@ -22,6 +21,7 @@ from rolecast.tasks.base import RunOptions
 from rolecast.tasks.registry import binding_for
 from rolecast.team.summary import SILENT, _end_the_silent
 from scenarios import load_scenario
+from wire.latency import Histogram, upper_edge_s
 from wire.messages import Event, State
 from world.pacing import Pacer
 from world.sim import WorldSim

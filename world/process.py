@@ -56,7 +56,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from agent.latency import Histogram
 from wire.body import (
     EVENT_GRASP_BROKEN,
     NO_OBJECT,
@@ -67,6 +66,7 @@ from wire.body import (
     RobotSeen,
 )
 from wire.bus import Handler, Subscription, alive_key, cmd_key, obs_key, scene_key
+from wire.latency import Histogram
 from wire.messages import Event
 from wire.team import (
     REPORT_FINAL,

@@ -12,7 +12,7 @@ team's cost or the machine's:
   team's Zenoh configuration, no codec, no event loop, no engine), at the robots' CPU
   priority, each publishing a payload of the team's heartbeat size at the team's measured
   heartbeat rate; their one-way latencies histogrammed as the team's are
-  (``agent.latency``), their CPU and memory as the team's processes report theirs.
+  (``wire.latency``), their CPU and memory as the team's processes report theirs.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agent.latency import Histogram
 from rolecast.team.launcher import ROBOT_LISTEN, ROBOT_NICE, Say, Supervisor, TeamFailure, endpoint
+from wire.latency import Histogram
 from wire.zenoh_bus import free_port
 from world.pacing import Pacer
 

@@ -6,7 +6,7 @@ makes the world tick (sense, and so wake every robot) at 10 Hz of wall time. Eac
 measures itself over the run (CPU seconds from ``time.process_time``, which counts Zenoh's
 threads too, and RSS and PSS from /proc) and reports it with its final counters; robots stamp
 their state broadcasts with the wall clock and histogram the latency of every one they receive
-(``agent.latency``), so the figures are the team's own, not a side channel's. The targets are
+(``wire.latency``), so the figures are the team's own, not a side channel's. The targets are
 the project's.
 
 With ``secure`` the same team then runs again secured (``wire.access``: TLS with mutual

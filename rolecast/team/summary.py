@@ -32,7 +32,6 @@ from typing import Any
 
 from agent.automaton.model import EdgeKind
 from agent.engine import EngineEvent, RoleEngine, Transition
-from agent.latency import Histogram
 from agent.liveness import heartbeat_deadline_s, lease_s
 from agent.process import HEARTBEAT_PERIOD_S
 from agent.timeline import PHASES
@@ -40,6 +39,7 @@ from netem.faults import loss_kinds_text
 from rolecast.sim.trace import Trace, exclusive_overlaps
 from rolecast.tasks.base import Binding, RunOptions
 from wire.guard import drops_from
+from wire.latency import Histogram
 from wire.messages import Event
 from wire.team import (
     REPORT_EVENT,
