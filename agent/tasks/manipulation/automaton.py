@@ -100,12 +100,6 @@ def _explicit(view: View) -> bool:
     return bool(f.p(view, "comm") != "implicit")
 
 
-def _passing(view: View) -> bool:
-    """Explicit hand-overs pass the lead in one message (``handover = "pass"``, the paper's
-    §5.1: the leader "sends another message passing the leadership")."""
-    return _explicit(view) and view.params.get("handover") == "pass"
-
-
 def _others(view: View) -> int:
     """How many teammates this robot has."""
     return len(f.p(view, "team")) - 1
@@ -220,7 +214,7 @@ def _offer(view: View, reason: str, dest: int) -> list[Outgoing]:
     term = view.int_var("term") + 1
     theta = f.obs_of(view).pose[2]
     data: dict[str, Scalar] = {"reason": reason, "hx": math.cos(theta), "hy": math.sin(theta)}
-    if _passing(view):
+    if f.passing(view):
         return [Outgoing("grant", view.int_var("heir"), term, data, reliable=True)]
     return [Outgoing("offer", dest, term, data, reliable=True)]
 
@@ -255,7 +249,7 @@ def _grant_delivered(view: View) -> bool:
     leader left a team that nobody led (chaos seed 17, run 74, with the pass hand-over). Nor
     the heir in Lead only: cut off as the heir passed the lead on, the robot waited on for good
     and held up the next hand-over (run 343)."""
-    return _passing(view) and _peer_term(view) >= view.int_var("offered")
+    return f.passing(view) and _peer_term(view) >= view.int_var("offered")
 
 
 def _grant_done(view: View) -> Mapping[str, Value]:
@@ -323,7 +317,7 @@ def _resigning(view: View) -> Mapping[str, Value]:
     heir = f.best_placed_for_backup(view, view.robot, math.cos(theta), math.sin(theta), view.peers)
     # Offered to all, answered by those still heard from: a teammate that died (forgotten by
     # the failure detector) will never answer, and the leader would wait for it for good.
-    answers = 1 if _passing(view) else max(1, len(view.peers))  # passing: the heir alone
+    answers = 1 if f.passing(view) else max(1, len(view.peers))  # passing: the heir alone
     return {**_offered(view, answers), **_gave_up(view), "heir": heir, "heir_for": "resign"}
 
 
@@ -364,7 +358,7 @@ def _last_pass(view: View) -> bool:
     """Every robot offered the lead passed (passing: the heir refused the grant), and, passing,
     nobody else is known to hold the lead or a term as new as the one granted."""
     last = _accept_matches(view) and view.int_var("n_pass") + 1 >= view.int_var("n_offer")
-    return last and not (_passing(view) and _led_elsewhere(view))
+    return last and not (f.passing(view) and _led_elsewhere(view))
 
 
 def _led_elsewhere(view: View) -> bool:
@@ -379,7 +373,7 @@ def _led_elsewhere(view: View) -> bool:
 
 
 def _refused_led(view: View) -> bool:
-    return _passing(view) and _accept_matches(view) and _led_elsewhere(view)
+    return f.passing(view) and _accept_matches(view) and _led_elsewhere(view)
 
 
 def _follow_newer(view: View) -> Mapping[str, Value]:

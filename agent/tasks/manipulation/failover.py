@@ -41,7 +41,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from agent.automaton.model import Edge, EdgeKind, Value, View, lease_lapsed
-from agent.tasks.manipulation.flows import ACCEPT, DOCK, DOCKED, FOLLOW, LEAD, WAIT
+from agent.tasks.manipulation.flows import ACCEPT, DOCK, DOCKED, FOLLOW, LEAD, WAIT, passing
 from wire.messages import State
 
 PEER_LOST = "peer_lost"
@@ -190,7 +190,7 @@ def _taker_lost(view: View) -> bool:
     loss was the last answer awaited; with implicit, none is awaited and only the named heir
     takes over by the arm, so only the heir's loss ends the wait (any other, counted as a
     pass, would bring this robot back to Lead beside the heir taking over)."""
-    if view.params.get("comm") == "implicit" or view.params.get("handover") == "pass":
+    if view.params.get("comm") == "implicit" or passing(view):
         return _lost(view) == view.int_var("heir")
     return view.int_var("n_pass") + 1 >= view.int_var("n_offer")
 
@@ -199,7 +199,7 @@ def _lead_again(view: View) -> Mapping[str, Value]:
     """Back in Lead after the taker's loss: passing the lead (``handover = "pass"``), with the
     term it granted, so that the grant, if it still arrives, is stale (`automaton._granted`);
     otherwise with the term it had (it confirmed nobody)."""
-    if view.params.get("handover") == "pass" and view.params.get("comm") != "implicit":
+    if passing(view):
         return {"term": view.int_var("offered")}
     return {}
 

@@ -85,6 +85,12 @@ def p(view: View, name: str) -> Any:
     return view.params[name] if name in view.params else DEFAULTS[name]
 
 
+def passing(view: View) -> bool:
+    """Explicit hand-overs pass the lead in one message (``handover = "pass"``, the paper's
+    §5.1: the leader "sends another message passing the leadership")."""
+    return p(view, "comm") != "implicit" and view.params.get("handover") == "pass"
+
+
 def obs_of(view: View) -> Observation:
     """The current observation (the manipulation task always steps on one)."""
     obs = view.obs
