@@ -138,22 +138,23 @@ def test_a_hold_overtaken_by_the_next_go_does_not_stop_a_carrier() -> None:
     assert not [t for t in trace if t.robot == 2 and t.reason == "hold" and t.t_s > 68.0]
 
 
-def test_a_leader_whose_reclaim_a_partition_held_back_is_learnt_from_its_offer() -> None:
+def test_a_leader_whose_reclaim_a_partition_held_back_lets_go_before_a_new_grant() -> None:
     """4:8905: robot 2, the arbiter of object 1, is paused and lost; robot 1 leads object 1
     and re-registers with the new arbiter, robot 3, but a partition of everyone holds the
     ``reclaim`` back past robot 3's grace. Robot 2, back, claimed object 1 and robot 3, its
-    table empty, granted it: two leaders, deadlocked. Robot 1's offers, heard once the
-    partition heals, now restore robot 3's row first: robot 2 is told "taken" and joins."""
+    table empty, granted it: two leaders, deadlocked (robot 1's offers, heard once the
+    partition heals, later restored the row first). Now robot 1, its reclaim unacknowledged
+    at half the grace, gives up all it held and rejoins; object 1 is granted afresh, once."""
     wr, _ = _replay(4, 8905)
     assert _unsafe(wr) == [] and wr.summary["completed"]
-    roles = _log(wr).roles
-    leaders = {r for _, r, (mode, obj, _) in roles if obj == 1 and mode == "AttachLead"}
-    assert leaders == {1}
     trace = wr.bench.trace.transitions
-    heal_s = 12.63
-    assert any(t.robot == 3 and t.reason == "hear_offer" and t.t_s > heal_s for t in trace)
-    joined = [t_s for t_s, r, (mode, obj, lead) in roles if r == 2 and (obj, lead) == (1, 1)]
-    assert [t_s for t_s in joined if t_s > heal_s]  # it joined robot 1 once back
+    told_s = min(t.t_s for t in trace if t.robot == 1 and t.reason == "peer_lost")
+    (gave_up,) = [t for t in trace if t.robot == 1 and t.reason == "unregistered"]
+    assert gave_up.source == "AttachLead"
+    roles = _log(wr).roles
+    led = [(t_s, r) for t_s, r, (mode, obj, _) in roles if (mode, obj) == ("AttachLead", 1)]
+    after = [(t_s, r) for t_s, r in led if t_s > told_s]
+    assert len(after) == 1 and after[0][0] > gave_up.t_s  # led afresh, once, after it let go
 
 
 def test_an_object_whose_leader_was_lost_is_granted_again_once_its_team_let_go() -> None:
@@ -174,3 +175,21 @@ def test_an_object_whose_leader_was_lost_is_granted_again_once_its_team_let_go()
     on_0 = [t_s for t_s, r, (mode, obj, _) in roles if obj == 0 and r != 8 and t_s > killed_s]
     assert on_0 and min(on_0) >= dropped_s  # nobody took object 0 up before robot 8 let go
     assert granted
+
+
+def test_a_leader_cut_off_across_its_arbiters_failover_gives_up_before_the_grace_ends() -> None:
+    """6:9070: robot 8 leads object 2 when a partition cuts it off from everyone, and robot 3,
+    object 2's arbiter, is killed. Robot 8's ``reclaim`` to the new arbiter, robot 4, waits for
+    the partition to heal; robot 4's grace ended first and it granted object 2 to robot 1: two
+    leaders until the end. A leader whose reclaim is not acknowledged within half the grace now
+    gives up all it held and rejoins as a lapsed robot does (`claims.unregistered`)."""
+    wr, _ = _replay(6, 9070)
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    trace = wr.bench.trace.transitions
+    told_s = min(t.t_s for t in trace if t.robot == 8 and t.reason == "peer_lost")
+    (gave_up,) = [t for t in trace if t.robot == 8 and t.reason == "unregistered"]
+    assert gave_up.source == "AttachLead" and gave_up.t_s < told_s + 5.0  # within the grace
+    granted = [t.t_s for t in trace if t.robot == 1 and t.reason == "granted" and t.t_s > told_s]
+    assert granted and min(granted) > gave_up.t_s  # robot 1 led only once robot 8 had let go
+    welcomed = [t for t in trace if t.robot == 8 and t.reason == "welcomed"]
+    assert len(welcomed) == len(wr.world.scenario.robots) - 2  # every survivor took it back

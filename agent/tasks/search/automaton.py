@@ -168,6 +168,7 @@ from agent.tasks.search.claims import (
     turn,
     turn_due,
     unclaim_stale,
+    unregistered,
 )
 from agent.tasks.search.flows import (
     APPROACH,
@@ -348,6 +349,7 @@ LOST_PEERS: tuple[Loop, ...] = (
 FROM_SEARCH: tuple[Row, ...] = (
    # target    k  prio guard     receive reset  send       name
     (EXPLORE,  A, 60,  resuming, None,   lapse, send_back, "lapsed"),
+    (EXPLORE,  A, 59,  unregistered, None, lapse, send_back, "unregistered"),
 )  # fmt: skip
 
 FROM_EXPLORE: tuple[Row, ...] = (
@@ -491,6 +493,7 @@ def _variables() -> list[Variable]:
     counts += ["detour", "detours", "pauses"]
     tables = ["committed", "attached", "bids", "hired", "rejected", "claims", "ignore"]
     tables += ["lost", "deferred", "answers", "epochs", "rejoining", "awaiting", "quiet"]
+    tables += ["reclaim"]
     times = ["offer_t", "bid_due", "vol_t", "claim_t", "grace_until", "back_t"]
     return [
         Variable("role", EXPLORE),

@@ -863,11 +863,31 @@ def lose(view: View, p: int) -> Assign:
         else:
             assign["claim_t"] = view.now_s
     inherit = newly and obj != NO_OBJECT and arbiter_among(c.team, lost, obj, epochs) == p
-    if inherit and leads(view) and arbiter_among(c.team, now_lost, obj, now_epochs) == view.robot:
-        row = (float(obj), float(view.robot), float(view.int_var("lead_term")))
-        kept = [*without(tuple(kept), obj, 3), *row]
+    heir = arbiter_among(c.team, now_lost, obj, now_epochs) if inherit else NO_OBJECT
+    term = float(view.int_var("lead_term"))
+    if inherit and leads(view) and heir == view.robot:
+        kept = [*without(tuple(kept), obj, 3), float(obj), float(view.robot), term]
+    elif inherit and leads(view) and not local_claims(c):  # re-registered by `send_lost`
+        assign["reclaim"] = (float(obj), term, view.now_s + c.handover_s / 2.0)
     assign["claims"] = tuple(kept)
     return assign
+
+
+def unregistered(view: View) -> bool:
+    """This robot leads an object whose arbiter was lost, and its ``reclaim`` has not reached
+    the new arbiter within half the new arbiter's grace (``handover_s``): it may be cut off,
+    and once the grace is over the new arbiter, whose table lacks it, grants the object to
+    another robot (chaos ``--replay 6:9070 --family search``: a leader partitioned across the
+    failover). It gives up all it held, as a robot whose lease lapsed does
+    (`agent.tasks.search.lease`), well before then; the other half of the grace covers the
+    spread of the detectors' verdicts and the acknowledgement's flight."""
+    row = view.tuple_var("reclaim")
+    if not row or view.now_s < row[2] or not leads(view):
+        return False
+    obj = view.int_var("obj")
+    if int(row[0]) != obj or row[1] != float(view.int_var("lead_term")):
+        return False
+    return ("reclaim", arbiter(view, obj)) in view.awaiting
 
 
 def _unexpired(rows: tuple[float, ...], now_s: float) -> tuple[float, ...]:

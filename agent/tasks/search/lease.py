@@ -53,7 +53,9 @@ the new arbiter's grace (``handover_s``) must outlast the spread of those arriva
 outlast the spread of the detectors' verdicts. A robot that keeps running while its heartbeats
 do not get through (a partition in team mode) does not notice by itself: that needs a lease
 confirmed by its peers (`agent.engine`, on exclusive modes), which this task's messages do not
-carry.
+carry. One case of it is caught: a leader cut off across its arbiter's failover, whose
+``reclaim`` the new arbiter has not acknowledged within half its grace, lapses the same way
+(``unregistered``, `claims.unregistered`), before the new arbiter may grant its object again.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ def lapse(view: View) -> Assign:
         "prev_leader": NO_OBJECT,
         "go_term": 0,
         "claims": (),
+        "reclaim": (),
         "deferred": (),
         "answers": (),
         "lost": lost if float(me) in lost else (*lost, float(me)),
