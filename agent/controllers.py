@@ -94,20 +94,36 @@ def follow_holonomic(
     pose: Pose,
     leader_pose: Pose,
     leader_vel: Cmd,
-    offset: Point,
+    place: Pose,
     gains: tuple[float, float, float],
     arm_world: Point,
     k_arm: float,
+    leader_arm_world: Point = (0.0, 0.0),
+    k_leader_arm: float = 0.0,
 ) -> Cmd:
-    """Eqs. 9–11: proportional control of the offset to the leader, corrected by the arm.
+    """Eqs. 9–11: proportional control of this robot's pose in the leader's frame.
 
-    The desired position is the leader's estimated position plus this robot's formation offset;
-    the leader's velocity is fed forward; the arm term moves the robot to relax its arm.
+    ``place`` is the robot's place relative to the leader, in the leader's frame (dx, dy, and
+    the heading difference): eqs. 9–10's (D cos theta_l, D sin theta_l) for any offset, eq.
+    11's theta_l - theta for a robot docked at another heading than the leader's. The arm
+    terms f, g are the paper's: they move the robot so as to relax the leader's estimated arm
+    (``leader_arm_world``, the leader's deflection in the world frame: the box moves against
+    it); h is 0. Two terms the paper's two-robot law does not have, as a team of any size
+    needs them: the leader's velocity is fed forward (the rigid formation's velocity at this
+    robot's place, so the robot keeps its place at speed without a steady lag), and the
+    robot's own arm term moves it to relax its own arm (as eqs. 7–8 do), which keeps a grasp
+    from breaking when the leader's estimate is off.
     """
     k1, k2, k3 = gains
-    ux = leader_vel[0] + k1 * (leader_pose[0] + offset[0] - pose[0]) + k_arm * arm_world[0]
-    uy = leader_vel[1] + k2 * (leader_pose[1] + offset[1] - pose[1]) + k_arm * arm_world[1]
-    w = k3 * wrap(leader_pose[2] - pose[2])
+    lx, ly, lth = leader_pose
+    c, s = math.cos(lth), math.sin(lth)
+    rx, ry = c * place[0] - s * place[1], s * place[0] + c * place[1]
+    vx, vy, wl = leader_vel
+    fx = k_arm * arm_world[0] - k_leader_arm * leader_arm_world[0]
+    fy = k_arm * arm_world[1] - k_leader_arm * leader_arm_world[1]
+    ux = vx - wl * ry + k1 * (lx + rx - pose[0]) + fx
+    uy = vy + wl * rx + k2 * (ly + ry - pose[1]) + fy
+    w = wl + k3 * wrap(lth + place[2] - pose[2])
     return ux, uy, w
 
 

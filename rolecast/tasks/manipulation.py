@@ -74,6 +74,7 @@ CHOICES: Mapping[str, tuple[str, ...]] = {
     "dock_order": ("together", "turn"),
     "handover": HANDOVERS,
     "start": ("dock", "transport"),
+    "carry": ("as_docked", "lengthwise"),
 }
 
 

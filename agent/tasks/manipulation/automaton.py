@@ -560,8 +560,10 @@ def _peer_term(view: View) -> int:
 
 
 def _keep_heading(view: View) -> Effect:
-    """Entering Transport: the heading a holonomic robot keeps while it carries."""
-    return Effect({"heading_ref": f.obs_of(view).pose[2]})
+    """Entering Transport: the heading a holonomic robot keeps while it carries — the one it
+    has, less how far the formation has turned (`flows.formation_turn`; zero unless the box
+    is carried lengthwise), so that a robot back from Wait keeps its place's frame."""
+    return Effect({"heading_ref": f.obs_of(view).pose[2] - f.formation_turn(view)})
 
 
 def _settled(view: View) -> Effect:
@@ -783,14 +785,23 @@ def initial_mode(
 
 
 def state_data(view: View) -> Mapping[str, Scalar]:
-    """Broadcast with the state: the arm's deflection (the leader's x_a of eqs. 9–11) and the
-    command, which followers take as the formation's velocity (`flows.leader_velocity`) — held
-    back as this robot's own arm strains (`flows.own_throttle`)."""
+    """Broadcast with the state: the arm's deflection (the leader's x_a of eqs. 9–11), the
+    heading it began to carry at (``href``: the leader's frame of eqs. 9–11 turns from it),
+    the command, which followers take as the formation's velocity (`flows.leader_velocity`),
+    and carrying lengthwise the rate it turns the formation at (``wf``) — all held back as
+    this robot's own arm strains (`flows.own_throttle`)."""
     obs = f.obs_of(view) if view.obs is not None else None
     if obs is None:
         return {}
     keep = f.own_throttle(view)
     ux, uy, uw = (keep * u for u in view.cmd)
     heir, why = view.int_var("heir"), str(view.vars["heir_for"])
-    return {"ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw, "heir": heir,
-            "heir_for": why, "lapsed": bool(view.vars["lapsed"])}  # fmt: skip
+    data: dict[str, Scalar] = {
+        "ax": obs.arm[0], "ay": obs.arm[1], "ux": ux, "uy": uy, "uw": uw, "heir": heir,
+        "heir_for": why, "lapsed": bool(view.vars["lapsed"]),
+        "href": view.float_var("heading_ref"),
+    }  # fmt: skip
+    wf = f.formation_rate(view)
+    if wf is not None:
+        data["wf"] = keep * wf
+    return data

@@ -26,6 +26,7 @@ from agent.controllers import (
     Bounds,
     Point,
     blocking,
+    clamp,
     follow_holonomic,
     follow_unicycle,
     holonomic_to,
@@ -72,11 +73,15 @@ DEFAULTS: Mapping[str, Any] = {
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
     "estimate_stale_s": 1.0,  # a follower's news of the leader older than this: yield to the arm
-    "heading_gain": 2.0,
+    "heading_gain": 2.0,  # k3 of eq. 11, and a holonomic leader's heading keeping
+    "leader_arm_gain": 1.0,  # f, g of eqs. 9-10: a holonomic follower relaxes the leader's arm
+    "carry": "as_docked",  # or "lengthwise": a holonomic leader turns the box along its path
+    "turn_rate_max": 0.3,  # rad/s: how fast a leader turns the formation (carry lengthwise)
 }
 EVIDENCE_DT_S = 0.25  # the most time one step adds to an evidence timer (`evidence`)
 ARM_SOFT = 0.75  # of the arm's breaking deflection: its reflex begins (`arm`)
 ARM_HARD = 0.95  # of the arm's breaking deflection: its reflex alone drives
+BODY_AHEAD_MAX = 0.2  # rad: how far a leader's body may turn ahead of the formation it turns
 LEAD_SLOW = 0.55  # of a follower's breaking deflection: its leader slows (`team_throttle`)
 
 
@@ -152,10 +157,14 @@ def leader_velocity(view: View, leader: State) -> tuple[float, float, float]:
 
     A leader broadcasts its own command: a world-frame (vx, vy) for a holonomic drive, a
     forward speed for a unicycle, turned here by the leader's heading. A follower of another
-    drive than its leader's would otherwise read one frame as the other.
+    drive than its leader's would otherwise read one frame as the other. A leader that turns
+    the formation on purpose (``wf``, `formation_rate`) gives that rate as the omega.
     """
     d = leader.data
     ux, uy, uw = float(d.get("ux", 0.0)), float(d.get("uy", 0.0)), float(d.get("uw", 0.0))
+    wf = d.get("wf")
+    if isinstance(wf, float):  # the formation's own turn rate (`formation_rate`)
+        uw = wf
     if p(view, "holonomic")[leader.sender]:
         return ux, uy, uw
     theta = leader.pose[2]
@@ -361,9 +370,30 @@ def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
     """Drive along the path (v) and keep this robot's place beside the box centre; the place
     term may slow the leader along the path by at most half, never stop it: a formation
     that lags (followers that have not yet felt the pull) would otherwise hold the leader
-    back for good, each waiting for the other."""
-    x, y, _ = obs_of(view).pose
+    back for good, each waiting for the other.
+
+    Carrying ``lengthwise`` (``carry`` in the task's parameters), the leader also turns the
+    formation about the box centre until the box's heading (its x axis as placed) lies along
+    the path, at most ``turn_rate_max``, slowing its way as the error grows (stopped beyond a
+    quarter turn): its place turns with it, and the followers' places turn with the leader
+    (eqs. 9–11). Otherwise the leader keeps its heading and the box does not turn."""
+    x, y, th = obs_of(view).pose
     ox, oy = offset(view, view.robot)
+    omega = keep_heading(view)
+    if p(view, "carry") == "lengthwise":
+        turned = formation_turn(view)
+        c, s = math.cos(turned), math.sin(turned)
+        ox, oy = c * ox - s * oy, s * ox + c * oy
+        if math.hypot(v[0], v[1]) > 1e-9:
+            err = _axis_error(view, v, turned)
+            rate = _turn_rate(view, err)
+            # The body turns with the formation, never far ahead of it: the followers' places
+            # turn with the leader's heading (eqs. 9-10), and a body that turned ahead of the
+            # box (its arm bending) would send them where the box is not.
+            ahead = abs(wrap(th - view.float_var("heading_ref") - turned))
+            omega += rate * max(0.0, 1.0 - ahead / BODY_AHEAD_MAX)
+            keep = max(0.0, math.cos(err))
+            v = (keep * v[0] - rate * oy, keep * v[1] + rate * ox)
     k = float(p(view, "formation_gain"))
     ex, ey = k * (box_xy[0] + ox - x), k * (box_xy[1] + oy - y)
     speed = math.hypot(v[0], v[1])
@@ -373,7 +403,58 @@ def _lead_holonomic(view: View, box_xy: Point, v: Point) -> Actuation:
             cut = -0.5 * speed - along
             ex, ey = ex + cut * v[0] / speed, ey + cut * v[1] / speed
     ux, uy = limit_norm(v[0] + ex, v[1] + ey, 1.5 * float(p(view, "speed_mps")))
-    return Actuation((ux, uy, keep_heading(view)), grasp(view))
+    return Actuation((ux, uy, omega), grasp(view))
+
+
+def _axis_error(view: View, v: Point, turned: float) -> float:
+    """The angle from the box's heading (as placed, turned as the formation has) to the way
+    the path goes (v)."""
+    return wrap(math.atan2(v[1], v[0]) - (float(p(view, "heading0_rad")) + turned))
+
+
+def _turn_rate(view: View, err: float) -> float:
+    """The rate a leader turns the formation at to bring the box's heading along its path."""
+    return clamp(float(p(view, "heading_gain")) * err, float(p(view, "turn_rate_max")))
+
+
+def formation_rate(view: View) -> float | None:
+    """The rate at which this robot, leading, turns the formation (carrying lengthwise, a
+    holonomic robot; None otherwise): broadcast as ``wf``, which followers feed forward
+    (`leader_velocity`) in place of the leader's own turn rate, mostly its heading keeping
+    against the box's torques."""
+    if p(view, "carry") != "lengthwise" or not holonomic(view) or view.obs is None:
+        return None
+    box = box_seen(view)
+    start = (box.x, box.y) if box is not None else box_estimate(view)
+    wx, wy = box_path(view)[0]
+    v = (wx - start[0], wy - start[1])
+    if math.hypot(v[0], v[1]) < 1e-6:
+        return 0.0
+    return _turn_rate(view, _axis_error(view, v, formation_turn(view)))
+
+
+def formation_turn(view: View) -> float:
+    """How far the formation has turned since it began to carry (zero unless the box is
+    carried ``lengthwise``): the mean turn of the lines from this robot to each peer it
+    hears, against the same lines between their docking places, each weighed by its length.
+    The robots' positions are held to the box by their arms; their headings are not (a robot
+    that turns in place turns ahead of the box, its arm bending). With no peer heard, this
+    robot's own heading less the one it began to carry at."""
+    if p(view, "carry") != "lengthwise":
+        return 0.0
+    x, y, _ = obs_of(view).pose
+    mx, my = offset(view, view.robot)
+    sx = sy = 0.0
+    for peer, state in view.peers.items():
+        ox, oy = offset(view, peer)
+        dx0, dy0 = ox - mx, oy - my
+        dx, dy = state.pose[0] - x, state.pose[1] - y
+        weight = math.hypot(dx0, dy0)
+        if weight < 1e-6 or math.hypot(dx, dy) < 1e-6:
+            continue
+        turn = math.atan2(dy, dx) - math.atan2(dy0, dx0)
+        sx, sy = sx + weight * math.cos(turn), sy + weight * math.sin(turn)
+    return math.atan2(sy, sx) if sx != 0.0 or sy != 0.0 else 0.0
 
 
 def _lead_unicycle(view: View, waypoint: Point, box_xy: Point) -> Actuation:
@@ -425,24 +506,46 @@ def follow_flow(view: View) -> Actuation:
     if view.now_s - leader.t_s > float(p(view, "estimate_stale_s")):
         return _yield_to_arm(view)
     if holonomic(view):
-        me, them = offset(view, view.robot), offset(view, leader.sender)
-        rel = (me[0] - them[0], me[1] - them[1])
         k = float(p(view, "formation_gain"))
-        arm_w = to_world(obs.pose, arm[0], arm[1])
         u = follow_holonomic(
             obs.pose,
             leader.pose,
             leader_velocity(view, leader),
-            rel,
-            (k, k, 0.0),
-            arm_w,
+            place_from_leader(view, leader),
+            (k, k, float(p(view, "heading_gain"))),
+            to_world(obs.pose, arm[0], arm[1]),
             float(p(view, "arm_gain")),
+            leader_arm(leader),
+            float(p(view, "leader_arm_gain")),
         )
         ux, uy = limit_norm(u[0], u[1], 1.5 * float(p(view, "speed_mps")))
-        return Actuation((ux, uy, keep_heading(view)), grasp(view))
+        return Actuation((ux, uy, u[2]), grasp(view))
     if _in_tandem(view, leader):
         return _follow_unicycle(view, leader)
     return _follow_unicycle_beside(view, leader)
+
+
+def place_from_leader(view: View, leader: State) -> tuple[float, float, float]:
+    """This robot's place relative to the leader, in the leader's frame (eqs. 9–11): its
+    docking offset from the leader's, and its heading less the leader's, both as they were
+    when each began to carry (``heading_ref``; the leader broadcasts its own as ``href``).
+    So the place turns as the leader turns. A leader whose state lacks ``href`` is taken not
+    to have turned: the place stays fixed in the world, at the heading this robot kept."""
+    me, them = offset(view, view.robot), offset(view, leader.sender)
+    rx, ry = me[0] - them[0], me[1] - them[1]
+    ref = leader.data.get("href")
+    lth = float(ref) if isinstance(ref, float) else leader.pose[2]
+    c, s = math.cos(lth), math.sin(lth)
+    return c * rx + s * ry, -s * rx + c * ry, wrap(view.float_var("heading_ref") - lth)
+
+
+def leader_arm(leader: State) -> Point:
+    """The leader's arm deflection as it broadcast it (``ax``, ``ay``, in its own frame),
+    in the world frame: the x̂_a of eqs. 9–11 (zero if its state lacks it)."""
+    ax, ay = leader.data.get("ax"), leader.data.get("ay")
+    if not isinstance(ax, float) or not isinstance(ay, float):
+        return 0.0, 0.0
+    return to_world(leader.pose, ax, ay)
 
 
 def _in_tandem(view: View, leader: State) -> bool:
@@ -490,12 +593,15 @@ def _follow_unicycle_beside(view: View, leader: State) -> Actuation:
 
 
 def keep_heading(view: View) -> float:
-    """A holonomic robot's turn rate that keeps the heading it had as it began to carry.
+    """A holonomic robot's turn rate that keeps the heading it had as it began to carry
+    (turned as the formation has turned, `formation_turn`, when the box is carried
+    lengthwise).
 
     Its heading is otherwise free, and the box's contact torques turn it (20-40 degrees): its
     arm, fixed to its body, then no longer points where it was docked and it stops pulling.
     """
-    err = wrap(view.float_var("heading_ref") - obs_of(view).pose[2])
+    ref = view.float_var("heading_ref") + formation_turn(view)
+    err = wrap(ref - obs_of(view).pose[2])
     return float(p(view, "heading_gain")) * err
 
 
