@@ -169,11 +169,13 @@ CHAOS = {
 }
 
 
-SAFE_ONLY = {  # safe now, not all finishing: (1, 90), (2, 60), (4, 2025) time out fault-free
-    # (4, 2025: the leader's plan flips between two ways round an obstacle by a wall); (4, 6954),
-    # (15, 852) exempt
+SAFE_ONLY = {  # safe now, not all finishing: (1, 90), (2, 60), (4, 2025), (21, 7839) time out
+    # fault-free (4, 2025: the leader's plan flips between two ways round an obstacle by a wall);
+    # (4, 6954), (15, 852) exempt; (21, 8100) a unicycle pair's resign-back-up loop (open)
     (4, 2025): "the first leader killed at once: one elected by lowest id, one by the first rule",
     (15, 852): "a resigner killed just after giving the lead: a follower led beside its heir",
+    (21, 8100): "a follower lost in an implicit hand-over: the lowest survivor led beside the heir",
+    (21, 7839): "a robot back from a pause took the lead on a naming since overtaken",
     (4, 6954): "survivors that disagreed on who had docked both took the lead (k = 3 left 2)",
     (1, 86): "a unicycle at the box's front, beside the leader, jackknifed",
     (1, 90): "a unicycle leader turning towards a detour swung its latch off the box",
@@ -264,3 +266,36 @@ def test_the_heir_a_lost_resigner_named_is_the_one_elected() -> None:
     views[2].peers, views[2].gone = {4: _state(4, FOLLOW, 1)}, {1: gave, 3: _state(3, LEAD, 2)}
     assert failover.named_heir(views[2]) is None  # the heir is lost too: the lowest survivor
     assert failover._elect_me(views[2])
+
+
+def test_a_heard_resigners_naming_elects_its_heir_when_another_robot_is_lost() -> None:
+    """Chaos `--replay 21:8100`: robot 2 gave the lead away by the arm naming robot 5; as
+    robot 5 was taking it, robot 3 (a follower) was lost, and robot 1, the lowest survivor,
+    hearing nobody lead, elected itself beside the heir. A naming heard from a live peer
+    counts as a lost one's does: the heir is the successor."""
+    gave = State(2, 9, 11.2, FOLLOW, 2, data={"heir": 5, "heir_for": "resign"})
+    lost = Event(3, 1, 11.4, 0, failover.PEER_LOST, data={"peer": 3, "reason": "paused"})
+    views = {
+        r: _follower(r, {2: gave, **{p: _state(p, FOLLOW, 2) for p in (1, 4, 5) if p != r}})
+        for r in (1, 4, 5)
+    }
+    for view in views.values():
+        view.gone, view.msg = {3: _state(3, FOLLOW, 2)}, lost
+    assert {r: failover.named_heir(v) for r, v in views.items()} == {1: 5, 4: 5, 5: 5}
+    assert [r for r, v in views.items() if failover._elect_me(v)] == [5]
+
+
+def test_a_robot_back_from_a_pause_does_not_take_the_lead_on_a_naming_since_overtaken() -> None:
+    """Chaos `--replay 21:7839`: robot 3 returned the lead naming robot 2 (term 4), robot 2 was
+    paused and lost, robot 1 led (term 5) and resigned naming robot 3, and was killed. Robot 2,
+    back, still heard robot 3's naming of term 4 and took the lead by the arm beside robot 3,
+    the heir robot 1 named. The last naming is the one of the highest term, lost or heard."""
+    peers = {3: _state(3, FOLLOW, 4, heir=2), 4: _state(4, FOLLOW, 1)}
+    back = _follower(2, peers, stall_s=2.0)
+    back.vars = {**back.vars, "term": 2}
+    assert _implicit_take(back)  # without robot 1's last State, robot 3's naming stands
+    back.gone = {1: _state(1, WAIT, 5, heir=3)}
+    assert not _implicit_take(back)
+    heir = _follower(3, {2: _state(2, FOLLOW, 2), 4: _state(4, FOLLOW, 1)}, stall_s=2.0)
+    heir.gone, heir.vars = {1: _state(1, WAIT, 5, heir=3)}, {**heir.vars, "term": 4}
+    assert _implicit_take(heir)

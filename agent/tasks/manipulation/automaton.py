@@ -79,7 +79,7 @@ from agent.tasks.manipulation.flows import (
     TRANSPORT,
     WAIT,
 )
-from wire.messages import BROADCAST, Scalar
+from wire.messages import BROADCAST, Scalar, State
 
 NAME = "manipulation"
 A, R, X, S = EdgeKind.ALLOCATION, EdgeKind.REALLOCATION, EdgeKind.EXCHANGE, EdgeKind.SELF
@@ -519,37 +519,44 @@ def _implicit_take(view: View) -> bool:
         return False
     cooldown = float(f.p(view, "implicit_cooldown_s")) if view.vars["resigned"] else 0.0
     felt = view.float_var("stall_s") >= float(f.p(view, "stall_s"))
-    given_up = view.peers[namer].role != WAIT  # it waited its back_s out and nobody took over
+    given_up = namer.role != WAIT  # it waited its back_s out and nobody took over
     # A robot that gave the lead away takes it back only after it has heard another robot
     # lead (or wait, which only a leader enters) since, and then heard it stop — or hears
     # its heir name it with a higher term than its own (so someone led after it: all of
     # that robot's States while it led may have been lost).
-    later = view.peers[namer].term > view.int_var("term")
+    later = namer.term > view.int_var("term")
     handed_over = not view.vars["resigned"] or bool(view.vars["saw_lead"]) or later
     waited = view.float_var("follow_s") >= cooldown
     return waited and handed_over and (felt or given_up)
 
 
-def _naming_me(view: View) -> int | None:
-    """The last leader, if it names this robot its heir: the peer with the highest term heard
-    (not older than this robot's own; in Wait before others of that term, as a resigner keeps
-    its term until its wait is over), whose broadcast names the robot to take over from it.
+def _naming_me(view: View) -> State | None:
+    """The last leader's latest State, if it names this robot its heir: of the peers heard and
+    the peers lost (their last State), the one with the highest term (not older than this
+    robot's own; in Wait before others of that term, as a resigner keeps its term until its
+    wait is over), whose broadcast names the robot to take over from it.
 
     Every robot that feels the stall of a resignation would otherwise take the lead in the same
     tick; the holder of term t names one heir, so one robot takes term t + 1, whatever the
-    links lose (a stale naming carries a term this robot has passed)."""
-    last = max(view.peers.values(), key=lambda s: (s.term, s.role == WAIT), default=None)
+    links lose (a stale naming carries a term this robot has passed). A lost robot's naming
+    counts as much as a heard one's: a leader killed as it resigned named its heir, and an
+    older naming still heard from another peer is stale (`--replay 21:7839`: a robot back
+    from a pause took the lead on the naming of the leader before, beside the named heir)."""
+    known = (*view.peers.values(), *view.gone.values())
+    last = max(known, key=lambda s: (s.term, s.role == WAIT), default=None)
     if last is None or last.term < view.int_var("term") or last.role == LEAD:
         return None
-    return last.sender if last.data.get("heir") == view.robot else None
+    return last if last.data.get("heir") == view.robot else None
 
 
 def _implicit_took(view: View) -> Mapping[str, Value]:
     term = max(view.int_var("term"), _peer_term(view)) + 1
-    prev = _naming_me(view)
-    assert prev is not None  # the guard found the namer
-    why = str(view.peers[prev].data.get("heir_for", "resign"))  # as an offer's reason would say
-    took: dict[str, Value] = {"term": term, "resigned": False, "prev": prev, "lapsed": False}
+    namer = _naming_me(view)
+    assert namer is not None  # the guard found the namer
+    why = str(namer.data.get("heir_for", "resign"))  # as an offer's reason would say
+    took: dict[str, Value] = {
+        "term": term, "resigned": False, "prev": namer.sender, "lapsed": False,
+    }  # fmt: skip
     if why == "return":  # the lead comes back to me after a backup
         took["since_return_s"] = 0.0
     return {**took, "reason": LEAD_REASON.get(why, "goal")}

@@ -77,21 +77,25 @@ def docked_distances(view: View) -> dict[int, float]:
 
 
 def named_heir(view: View) -> int | None:
-    """The heir a lost robot named as it gave the lead away, if the lead was passing to it.
+    """The heir a robot named as it gave the lead away, if the lead was passing to it.
 
-    The lost robot's last State (``view.gone``) is in Wait or Follow and names an heir; no
-    robot this one knows of, lost or heard, has a higher term (a later holder's naming, or
+    The latest State of a robot, lost (``view.gone``) or heard, is in Wait or Follow and
+    names an heir; no robot this one knows of has a higher term (a later holder's naming, or
     the heir's own lead, would carry one); and the heir survives. The heir may already lead
     unheard: it takes the lead by the arm, and its States may be lost (`--replay 15:852`: a
     resigner killed just after giving the lead; a follower that had heard the naming but
-    not the heir's lead elected itself, the lowest survivor, beside the heir).
+    not the heir's lead elected itself, the lowest survivor, beside the heir). The one that
+    named it need not be the robot lost (`--replay 21:8100`: a follower paused past the
+    deadline as an implicit hand-over was under way; the lowest survivor, hearing the lead
+    gone, elected itself in the tick the heir took the lead).
     """
-    named = [s for s in view.gone.values() if s.role != LEAD and int(s.data.get("heir", -1)) >= 0]
+    known = (*view.gone.values(), *view.peers.values())
+    named = [s for s in known if s.role != LEAD and int(s.data.get("heir", -1)) >= 0]
     if not named:
         return None
     last = max(named, key=lambda s: (s.term, s.role == WAIT))
     heir = int(last.data["heir"])
-    terms = [view.int_var("term"), *(s.term for s in view.peers.values())]
+    terms = [view.int_var("term"), *(s.term for s in known)]
     if last.term < max(terms) or (heir != view.robot and heir not in view.peers):
         return None
     return heir
