@@ -438,8 +438,8 @@ def formation_turn(view: View) -> float:
     carried ``lengthwise``): the mean turn of the lines from this robot to each peer it
     hears, against the same lines between their docking places, each weighed by its length.
     The robots' positions are held to the box by their arms; their headings are not (a robot
-    that turns in place turns ahead of the box, its arm bending). With no peer heard, this
-    robot's own heading less the one it began to carry at."""
+    that turns in place turns ahead of the box, its arm bending). With no peer heard, zero:
+    a robot alone cannot tell."""
     if p(view, "carry") != "lengthwise":
         return 0.0
     x, y, _ = obs_of(view).pose

@@ -345,11 +345,12 @@ LOST_PEERS: tuple[Loop, ...] = (
     *((40 + i, from_lost, m, None, None, f"from_lost_{m}") for i, m in enumerate(MESSAGES)),
 )  # fmt: skip
 
-# Every role: a robot not stepped for longer than its lease gives up all it held (lease.py).
+# Every role: a robot not stepped for longer than its lease gives up all it held (lease.py),
+# and so does a leader its new arbiter has not heard from in time (`claims.unregistered`).
 FROM_SEARCH: tuple[Row, ...] = (
-   # target    k  prio guard     receive reset  send       name
-    (EXPLORE,  A, 60,  resuming, None,   lapse, send_back, "lapsed"),
-    (EXPLORE,  A, 59,  unregistered, None, lapse, send_back, "unregistered"),
+   # target    k  prio guard         receive reset  send       name
+    (EXPLORE,  A, 60,  resuming,     None,   lapse, send_back, "lapsed"),
+    (EXPLORE,  A, 59,  unregistered, None,   lapse, send_back, "unregistered"),
 )  # fmt: skip
 
 FROM_EXPLORE: tuple[Row, ...] = (

@@ -863,9 +863,9 @@ def lose(view: View, p: int) -> Assign:
         else:
             assign["claim_t"] = view.now_s
     inherit = newly and obj != NO_OBJECT and arbiter_among(c.team, lost, obj, epochs) == p
-    heir = arbiter_among(c.team, now_lost, obj, now_epochs) if inherit else NO_OBJECT
+    new_arbiter = arbiter_among(c.team, now_lost, obj, now_epochs) if inherit else NO_OBJECT
     term = float(view.int_var("lead_term"))
-    if inherit and leads(view) and heir == view.robot:
+    if inherit and leads(view) and new_arbiter == view.robot:
         kept = [*without(tuple(kept), obj, 3), float(obj), float(view.robot), term]
     elif inherit and leads(view) and not local_claims(c):  # re-registered by `send_lost`
         assign["reclaim"] = (float(obj), term, view.now_s + c.handover_s / 2.0)
