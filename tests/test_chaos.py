@@ -408,3 +408,23 @@ def test_a_fixed_seed_batch_is_safe(tmp_path: Path) -> None:
     assert not unsafe, "\n".join(unsafe)
     kinds = {k for r in rows for k in str(r["fault_kinds"]).split(";")}
     assert {"loss", "burst", "partition", "kill", "pause"} <= kinds  # all safe under
+
+
+def test_a_batch_can_set_manipulations_hand_over_and_its_replay_says_so(tmp_path: Path) -> None:
+    """`rolecast chaos --handover pass`: every manipulation case runs the paper's two-message
+    hand-over (its scenario's task parameter), other families as drawn; the replay command and
+    the CSV row carry it, and a batch without it is a different batch (its own rows)."""
+    passing = Case(17, 74, "manipulation", handover="pass")
+    assert draw(passing).gen.data["task"]["params"]["handover"] == "pass"
+    assert "handover" not in draw(Case(17, 74, "manipulation")).gen.data["task"].get("params", {})
+    search = Case(17, 73, "search", handover="pass")
+    assert draw(search).gen.data == draw(Case(17, 73, "search")).gen.data
+    assert shlex.split(passing.replay())[-2:] == ["--handover", "pass"]
+    out = tmp_path / "runs.csv"
+    jobs = [*jobs_for(17, "manipulation", [74], shrink=False, handover="pass")]
+    jobs += jobs_for(17, "manipulation", [74], shrink=False)
+    run_batch(jobs, out, LocalPool(1))
+    with out.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted(r["handover"] for r in rows) == ["", "pass"]
+    assert rows[0]["trace_hash"] != rows[1]["trace_hash"]

@@ -21,7 +21,7 @@ from rolecast.chaos.shrink import Shrunk, shrink
 from rolecast.experiments.sweep import Executor, append_rows, read_rows, upgrade_header
 
 FAMILY_ORDER = tuple(FAMILIES)  # run i of a mixed batch is FAMILY_ORDER[i % 3]
-KEY_FIELDS = ("seed", "index", "family", "loss_max")
+KEY_FIELDS = ("seed", "index", "family", "loss_max", "handover")
 ROW_FIELDS = (
     "status",  # ok | unsafe | liveness | no-fault-fail | exempt
     "safety",  # the violated invariants, ";"-separated
@@ -62,7 +62,7 @@ class Job:
     def key(self) -> tuple[str, ...]:
         """The row's key, as it reads back from the CSV."""
         case = self.case
-        return str(case.root), str(case.index), case.family, f"{case.loss_max:g}"
+        return str(case.root), str(case.index), case.family, f"{case.loss_max:g}", case.handover
 
 
 def family_of(choice: str, index: int) -> str:
@@ -71,10 +71,18 @@ def family_of(choice: str, index: int) -> str:
 
 
 def jobs_for(
-    root: int, family: str, indices: Iterable[int], loss_max: float = LOSS_MAX, shrink: bool = True
+    root: int,
+    family: str,
+    indices: Iterable[int],
+    loss_max: float = LOSS_MAX,
+    shrink: bool = True,
+    handover: str = "",
 ) -> list[Job]:
     """The jobs of runs `indices` of root seed `root`."""
-    return [Job(Case(root, i, family_of(family, i), loss_max=loss_max), shrink) for i in indices]
+    return [
+        Job(Case(root, i, family_of(family, i), loss_max=loss_max, handover=handover), shrink)
+        for i in indices
+    ]
 
 
 class Judged(Protocol):
@@ -132,6 +140,7 @@ def row_of(
         "index": case.index,
         "family": case.family,
         "loss_max": f"{case.loss_max:g}",
+        "handover": case.handover,
         "status": verdict,
         "safety": ";".join(dict.fromkeys(v.kind for v in outcome.violations)),
         "safety_detail": outcome.violations[0].detail if outcome.violations else "",

@@ -39,7 +39,8 @@ LOSS_MAX = 0.3
 @dataclass(frozen=True)
 class Case:
     """Run `index` of root seed `root` in `family`, less the faults in `drop`, with `robots`
-    robots if given (the shrinker's smaller team)."""
+    robots if given (the shrinker's smaller team); `handover` ("confirm" | "pass") sets a
+    manipulation scenario's hand-over (empty: the generated scenario's own, the default)."""
 
     root: int
     index: int
@@ -47,6 +48,7 @@ class Case:
     drop: tuple[str, ...] = ()
     robots: int | None = None
     loss_max: float = LOSS_MAX
+    handover: str = ""
 
     def seed(self, part: str) -> int:
         """The child seed of one part of the run: "scenario", "faults" or "run"."""
@@ -59,6 +61,7 @@ class Case:
         argv += ["--drop", ",".join(self.drop)] if self.drop else []
         argv += ["--robots", str(self.robots)] if self.robots is not None else []
         argv += ["--loss-max", f"{self.loss_max:g}"] if self.loss_max != LOSS_MAX else []
+        argv += ["--handover", self.handover] if self.handover else []
         return shlex.join(argv)
 
 
@@ -75,7 +78,16 @@ def scenarios(case: Case) -> tuple[Generated, Generated]:
     """The case's scenario as drawn (the full team), and with the case's team."""
     full = generate(case.family, case.seed("scenario"))
     gen = full if case.robots is None else generate(case.family, full.seed, case.robots)
-    return full, gen
+    return _handed_over(full, case.handover), _handed_over(gen, case.handover)
+
+
+def _handed_over(gen: Generated, handover: str) -> Generated:
+    """The generated scenario with its manipulation hand-over set (other families: as is)."""
+    if not handover or gen.family != "manipulation":
+        return gen
+    task = dict(gen.data["task"])
+    task["params"] = {**task.get("params", {}), "handover": handover}
+    return replace(gen, data={**gen.data, "task": task})
 
 
 def draw(case: Case) -> Drawn:

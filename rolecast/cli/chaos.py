@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, fail, number
+from rolecast.tasks.manipulation import HANDOVERS
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -65,9 +66,16 @@ def chaos(
         False, "--team", help="Real process teams (manipulation, patrol); default 10 runs."
     ),
     rtf: float | None = typer.Option(None, help="--team: the world's real-time factor (6)."),
+    handover: str = typer.Option(
+        "", help="Manipulation's hand-over in every run: confirm | pass (default: as generated)."
+    ),
 ) -> None:
     """Fault-injection batches: safety under chaos, liveness once the faults heal."""
+    if handover not in ("", *HANDOVERS):
+        fail(f"--handover: must be one of {', '.join(HANDOVERS)}, not {handover!r}", EXIT_BAD_INPUT)
     if team:
+        if handover:
+            fail("--handover: bench mode only, not with --team", EXIT_BAD_INPUT)
         _team_only_checks(minutes, jobs, floor, bool(shrink), loss_max)
         _team(runs, seed, family, out, as_json, strict, replay, drop, robots, rtf)
         return
@@ -75,12 +83,14 @@ def chaos(
         fail("--rtf goes with --team", EXIT_BAD_INPUT)
     names = _common_checks(family, loss_max, drop)
     if replay is not None:
-        _replay(replay, family, names, robots, loss_max, bool(shrink), as_json, strict)
+        case = (names, robots, loss_max, handover)
+        _replay(replay, family, case, bool(shrink), as_json, strict)
         return
     _batch_checks(runs, minutes, jobs, bool(names) or robots is not None)
-    rows, stats = _batch(seed, family, runs, minutes, jobs, out, loss_max, shrink is not False)
+    kw = {"loss_max": loss_max, "shrink": shrink is not False, "handover": handover}
+    rows, stats = _batch(seed, family, runs, minutes, jobs, out, kw)
     if floor:
-        stats["floor"] = _floor(rows, jobs, loss_max)
+        stats["floor"] = _floor(rows, jobs, loss_max, handover)
     from rolecast.chaos import render
 
     (render.print_json if as_json else render.print_report)(rows, stats)
@@ -147,10 +157,10 @@ def _batch(
     minutes: float | None,
     jobs: int,
     out: Path,
-    loss_max: float,
-    shrink: bool,
+    kw: dict[str, Any],
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Run the batch (resuming out/runs.csv); the rows of its runs and the speed figures."""
+    """Run the batch (resuming out/runs.csv); the rows of its runs and the speed figures
+    (kw: each job's loss_max, shrink and handover)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -163,9 +173,7 @@ def _batch(
     columns = (BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=Console(stderr=True)) as bar:
         task = bar.add_task("chaos", total=None if minutes else (runs or 100))
-        chunks = _chunks(
-            seed, family, runs, minutes, 8 * executor.jobs, loss_max=loss_max, shrink=shrink
-        )
+        chunks = _chunks(seed, family, runs, minutes, 8 * executor.jobs, **kw)
         for chunk in chunks:
             asked |= {job.key() for job in chunk}
             bar.advance(task, len(chunk) - len(todo(chunk, csv_path)))
@@ -183,13 +191,16 @@ def _batch(
     return sorted(rows, key=lambda r: int(r["index"])), stats
 
 
-def _floor(rows: list[dict[str, Any]], jobs: int, loss_max: float) -> dict[str, Any]:
+def _floor(rows: list[dict[str, Any]], jobs: int, loss_max: float, handover: str) -> dict[str, Any]:
     """Time the batch's runs again without any fault and without shrinking (not written)."""
     from rolecast.chaos.batch import Job, run_job
     from rolecast.chaos.case import Case
 
     cases = [
-        Job(Case(int(r["seed"]), int(r["index"]), r["family"], ("all",), None, loss_max), False)
+        Job(
+            Case(int(r["seed"]), int(r["index"]), r["family"], ("all",), None, loss_max, handover),
+            False,
+        )
         for r in rows
     ]
     started = time.perf_counter()
@@ -211,21 +222,21 @@ def _parse_case(text: str) -> tuple[int, int]:
 def _replay(
     text: str,
     family: str,
-    drop: tuple[str, ...],
-    robots: int | None,
-    loss_max: float,
+    given: tuple[tuple[str, ...], int | None, float, str],
     shrink: bool,
     as_json: bool,
     strict: bool,
 ) -> None:
-    """Run one case again (and shrink it if asked); exit 1 if it is unsafe."""
+    """Run one case again (and shrink it if asked); exit 1 if it is unsafe (given: the faults
+    to drop, the team size, the loss cap and the hand-over)."""
     from rolecast.chaos import render
     from rolecast.chaos.batch import family_of, row_of, status
     from rolecast.chaos.case import Case, run_case
     from rolecast.chaos.shrink import shrink as shrink_case
 
     root, index = _parse_case(text)
-    case = Case(root, index, family_of(family, index), drop, robots, loss_max)
+    drop, robots, loss_max, handover = given
+    case = Case(root, index, family_of(family, index), drop, robots, loss_max, handover)
     try:
         outcome = run_case(case)
     except ValueError as exc:
