@@ -313,3 +313,72 @@ def test_the_open_team_attacks_from_robot_2s_certificate_leave_one_leader(
     assert "results_revoked" not in rows["1"] and "results_revoked" not in rows["2"], seen
     # A key whose id is not robot 2's is not robot 2's to put on: no robot sees the ² key.
     assert "bad_key" not in rows["1"] and "bad_key" not in rows["2"], seen
+
+
+# -- keys kept outside the keys directory (--ca, --cert, --key) -----------------------------
+
+
+def _apart(keys: Path, tmp_path: Path, member: str) -> tuple[Path, dict[str, Path]]:
+    """A host directory with team.json only, and `member`'s TLS files kept in another."""
+    host, secrets = tmp_path / "host", tmp_path / "secrets"
+    host.mkdir(parents=True)
+    secrets.mkdir(parents=True)
+    shutil.copy(keys / TEAM_FILE, host / TEAM_FILE)
+    files = {"ca": secrets / "ca.pem", "cert": secrets / "me.pem", "key": secrets / "me.key"}
+    for name, source in (("ca", CA_CERT), ("cert", cert_file(member)), ("key", key_file(member))):
+        shutil.copy(keys / source, files[name])
+    return host, files
+
+
+@needs_openssl
+def test_a_members_tls_files_can_be_kept_apart_from_the_keys_directory(tmp_path: Path) -> None:
+    keys = tmp_path / "keys"
+    make_keys(keys, "commfail", [1, 2])
+    host, files = _apart(keys, tmp_path, robot_member(1))
+    held = load_credentials(host, robot_member(1), "tls", files)
+    assert (held.ca_cert, held.cert, held.key) == tuple(str(files[n].resolve()) for n in files)
+    with pytest.raises(KeysError, match=r"ca\.pem is missing"):  # a file not given: the dir's
+        load_credentials(host, robot_member(1), "tls", {"cert": files["cert"]})
+    with pytest.raises(KeysError, match=r"--cert: .* is not a file"):
+        load_credentials(host, robot_member(1), "tls", {**files, "cert": tmp_path / "none"})
+    with pytest.raises(KeysError, match="goes with --auth tls"):
+        load_credentials(host, robot_member(1), "password", files)
+    robot = ["robot", "--id", "1", str(COMM), "--start-timeout", "1"]
+    apart = ["--ca", str(files["ca"]), "--cert", str(files["cert"]), "--key", str(files["key"])]
+    missing = one_line_error(rolecast(*robot, "--keys", str(host), *apart[:4], "--key", "nope"))
+    assert "--key: nope is not a file" in missing
+    assert "needs --keys" in one_line_error(rolecast(*robot, *apart))
+    router = rolecast("router", "--listen", "tcp/127.0.0.1:0", "--cert", str(files["cert"]))
+    assert "needs --keys" in one_line_error(router)
+
+
+@needs_openssl
+@pytest.mark.timeout(120)
+def test_a_member_with_its_tls_files_kept_apart_joins_a_secured_team(tmp_path: Path) -> None:
+    """Robot 2's certificate and key, and the CA's, named one by one beside a directory that
+    holds only team.json: a real TLS session on the team's endpoint hears the team lead; the
+    same files from another team's CA hear nothing."""
+    sc = resolved(COMM, SEED)
+    team = Team(TeamOptions(COMM, rtf=RTF, seed=SEED, secure=True), [1, 2], 60.0, quiet)
+    sessions: list[Stranger] = []
+    try:
+        team.start()
+        assert team.keys is not None
+        host, files = _apart(team.keys, tmp_path / "own", robot_member(2))
+        foreign_keys = tmp_path / "foreign-keys"
+        make_keys(foreign_keys, sc.team, [1, 2])
+        _, foreign = _apart(foreign_keys, tmp_path / "foreign", robot_member(2))
+        member = robot_member(2)
+        own = Stranger(team.endpoint, credentials=load_credentials(host, member, "tls", files))
+        stranger = Stranger(
+            team.endpoint, credentials=load_credentials(host, member, "tls", foreign)
+        )
+        sessions += [own, stranger]
+        for s in sessions:
+            s.watch(sc.team)
+        until(lambda: own.leader() is not None, 60, "a leader heard with the files apart", team)
+        assert stranger.leader() is None and not stranger.states
+    finally:
+        for s in sessions:
+            s.close()
+        team.close()

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, cast, get_args
@@ -230,17 +230,34 @@ def auth_kind(text: str) -> Auth:
     raise KeysError(f"--auth: {text!r} is not one of tls, password")
 
 
-def load_credentials(directory: Path, member: str, auth: str = "tls") -> Credentials:
+TLS_FILES = ("ca", "cert", "key")  # what `load_credentials`'s `files` may name elsewhere
+
+
+def load_credentials(
+    directory: Path, member: str, auth: str = "tls", files: Mapping[str, Path] | None = None
+) -> Credentials:
     """The credentials of `member` in a keys directory, for `auth` "tls" or "password"
     (KeysError, one line, if something is missing or the directory holds no keys for
-    `member`)."""
+    `member`). `files` may name the team CA's certificate ("ca"), the member's certificate
+    ("cert") and key ("key") where they are kept instead (a secrets mount, say): the
+    directory then needs only ``team.json`` and what `files` does not name."""
     kind = auth_kind(auth)
     keys_team, robots = read_team(directory)
     if member not in members(robots):
         raise KeysError(f"--keys: {directory} holds no keys for {member} (team {keys_team!r})")
+    given = {name: path for name, path in (files or {}).items() if path is not None}
     if kind == "password":
+        if given:
+            raise KeysError(f"--{sorted(given)[0]}: goes with --auth tls, not password")
         return _password_credentials(directory, member, keys_team, robots)
-    ca, cert, key = _files(directory, [CA_CERT, cert_file(member), key_file(member)])
+    names = {"ca": CA_CERT, "cert": cert_file(member), "key": key_file(member)}
+    for name, path in given.items():
+        if not Path(path).is_file():
+            raise KeysError(f"--{name}: {path} is not a file")
+    ca, cert, key = (
+        str(Path(given[name]).resolve()) if name in given else _files(directory, [names[name]])[0]
+        for name in TLS_FILES
+    )
     rules = json.dumps(access_control(keys_team, robots))
     return Credentials(member, keys_team, rules, ca_cert=ca, cert=cert, key=key)
 

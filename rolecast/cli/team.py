@@ -83,6 +83,20 @@ def keys_option() -> Any:
     return typer.Option(None, "--keys", envvar=KEYS_ENV, help=KEYS_HELP)
 
 
+def tls_file_option(name: str, what: str) -> Any:
+    """One of --ca, --cert, --key (also from $ROLECAST_CA, ...): a file kept outside --keys."""
+    return typer.Option(
+        None,
+        f"--{name}",
+        envvar=f"ROLECAST_{name.upper()}",
+        help=f"{what}, if not in the --keys directory (which then needs only team.json).",
+    )
+
+
+def _tls_files(ca: Path | None, cert: Path | None, key: Path | None) -> dict[str, Path]:
+    return {name: p for name, p in (("ca", ca), ("cert", cert), ("key", key)) if p is not None}
+
+
 def auth_option() -> Any:
     """The --auth option of robot, world, router and team up (also from $ROLECAST_AUTH)."""
     return typer.Option("tls", "--auth", envvar=AUTH_ENV, help=AUTH_HELP)
@@ -115,9 +129,11 @@ def _settings(
     keys: Path | None = None,
     member: str = "",
     auth: str = "tls",
+    files: dict[str, Path] | None = None,
 ) -> Any:
-    """The process's Zenoh settings; with `keys`, `member`'s credentials (exit 2, one line, on
-    a bad endpoint or keys directory). Without, one warning line that the team is open."""
+    """The process's Zenoh settings; with `keys`, `member`'s credentials (its TLS files from
+    `files` where given; exit 2, one line, on a bad endpoint, keys directory or file).
+    Without, one warning line that the team is open."""
     from wire.access import KeysError, load_credentials
     from wire.zenoh_bus import ZenohConfigError, ZenohSettings, secure_endpoints, settings_from_env
 
@@ -125,11 +141,13 @@ def _settings(
         base = ZenohSettings(mode=mode, listen=tuple(listen), connect=tuple(connect))  # type: ignore[arg-type]
         settings = settings_from_env(base)
         if keys is None:
+            if files:
+                raise KeysError(f"--{sorted(files)[0]}: needs --keys DIR (its team.json)")
             _warn_open()
             return settings
         if auth == "password" and mode == "peer":
             raise KeysError("--auth password: needs --mode client (only a router checks it)")
-        return secure_endpoints(settings, load_credentials(keys, member, auth))
+        return secure_endpoints(settings, load_credentials(keys, member, auth, files))
     except (ZenohConfigError, KeysError) as exc:
         fail(str(exc), EXIT_BAD_INPUT)
 
@@ -177,6 +195,9 @@ def robot(
     rerun_url: str | None = typer.Option(None, envvar=RERUN_URL_ENV, help=RERUN_URL_HELP),
     cut: list[str] = typer.Option([], metavar="A-B@T0:T1", help=CUT_HELP),
     keys: Path | None = keys_option(),
+    ca: Path | None = tls_file_option("ca", "The team CA's certificate"),
+    cert: Path | None = tls_file_option("cert", "This member's certificate"),
+    key: Path | None = tls_file_option("key", "This member's private key"),
     auth: str = auth_option(),
 ) -> None:
     """Run one robot: its role engine, stepped on the world's observations, over Zenoh."""
@@ -189,7 +210,10 @@ def robot(
     configure_logging(logging.INFO if verbose else logging.WARNING)
     cuts = _cuts(cut)
     member = f"robot-{robot_id}"
-    settings = _settings(mode, [] if mode == "client" else listen, connect, keys, member, auth)
+    files = _tls_files(ca, cert, key)
+    settings = _settings(
+        mode, [] if mode == "client" else listen, connect, keys, member, auth, files
+    )
     exchange = comm.value if comm else None
     opts = RunOptions(seed=seed, loss_p=loss, loss_kinds=loss_kinds(kinds), comm=exchange)
     code = guard(
@@ -230,6 +254,9 @@ def world(
     recording_id: str | None = typer.Option(None, help=RECORDING_ID_HELP),
     rerun_url: str | None = typer.Option(None, envvar=RERUN_URL_ENV, help=RERUN_URL_HELP),
     keys: Path | None = keys_option(),
+    ca: Path | None = tls_file_option("ca", "The team CA's certificate"),
+    cert: Path | None = tls_file_option("cert", "This member's certificate"),
+    key: Path | None = tls_file_option("key", "This member's private key"),
     auth: str = auth_option(),
 ) -> None:
     """Run the world: physics paced at rtf x wall clock; print the run's summary at the end."""
@@ -241,7 +268,7 @@ def world(
     die_with_parent()
     configure_logging(logging.INFO)
     listen = [] if mode == "client" else listen
-    settings = _settings(mode, listen, connect, keys, "world", auth)
+    settings = _settings(mode, listen, connect, keys, "world", auth, _tls_files(ca, cert, key))
     opts = RunOptions(
         seed=seed,
         loss_p=loss,
@@ -324,6 +351,9 @@ def router(
     listen: list[str] = typer.Option([ROUTER_LISTEN], help=LISTEN_HELP),
     connect: list[str] = typer.Option([], help="Other routers to mesh with."),
     keys: Path | None = keys_option(),
+    ca: Path | None = tls_file_option("ca", "The team CA's certificate"),
+    cert: Path | None = tls_file_option("cert", "This member's certificate"),
+    key: Path | None = tls_file_option("key", "This member's private key"),
     auth: str = auth_option(),
 ) -> None:
     """Run a Zenoh router (for teams across hosts) until SIGTERM or Ctrl-C."""
@@ -333,7 +363,7 @@ def router(
     from rolecast.team.router import serve
 
     die_with_parent()
-    settings = _settings("router", listen, connect, keys, "router", auth)
+    settings = _settings("router", listen, connect, keys, "router", auth, _tls_files(ca, cert, key))
     guard(lambda: asyncio.run(serve(settings)))
 
 
