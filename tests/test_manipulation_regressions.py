@@ -166,6 +166,7 @@ CHAOS = {
     (6, 1200): "a loss while the first leader was still Docked: its lowest follower led beside it",
     (6, 7230): "a leader pinned by the box at an obstacle: followers drove its reflex's command",
     (15, 2820): "a leader paused past the run's end held Lead to the end beside its successor",
+    (22, 7533): "a holonomic leader twisted by the box swung its followers round: a grasp broke",
 }
 
 

@@ -811,4 +811,5 @@ def state_data(view: View) -> Mapping[str, Scalar]:
     wf = f.formation_rate(view)
     if wf is not None:
         data["wf"] = keep * wf
+        data["turn"] = f.formation_turn(view)
     return data

@@ -509,7 +509,7 @@ def follow_flow(view: View) -> Actuation:
         k = float(p(view, "formation_gain"))
         u = follow_holonomic(
             obs.pose,
-            leader.pose,
+            (leader.pose[0], leader.pose[1], leader_frame(leader)),
             leader_velocity(view, leader),
             place_from_leader(view, leader),
             (k, k, float(p(view, "heading_gain"))),
@@ -529,14 +529,27 @@ def place_from_leader(view: View, leader: State) -> tuple[float, float, float]:
     """This robot's place relative to the leader, in the leader's frame (eqs. 9–11): its
     docking offset from the leader's, and its heading less the leader's, both as they were
     when each began to carry (``heading_ref``; the leader broadcasts its own as ``href``).
-    So the place turns as the leader turns. A leader whose state lacks ``href`` is taken not
-    to have turned: the place stays fixed in the world, at the heading this robot kept."""
+    So the place turns as the leader's frame does (`leader_frame`). A leader whose state
+    lacks ``href`` is taken not to have turned: the place stays fixed in the world, at the
+    heading this robot kept."""
     me, them = offset(view, view.robot), offset(view, leader.sender)
     rx, ry = me[0] - them[0], me[1] - them[1]
     ref = leader.data.get("href")
     lth = float(ref) if isinstance(ref, float) else leader.pose[2]
     c, s = math.cos(lth), math.sin(lth)
     return c * rx + s * ry, -s * rx + c * ry, wrap(view.float_var("heading_ref") - lth)
+
+
+def leader_frame(leader: State) -> float:
+    """The heading of the leader's frame (eqs. 9–11): the heading it began to carry at
+    (``href``) turned as it turns the formation (``turn``, carrying lengthwise), not the
+    heading of its body, which the box's torques twist (a holonomic leader twisted by 80°
+    swung its followers' places round it until a grasp broke: chaos ``--replay 22:7533``).
+    A leader whose state lacks ``href``: its body's heading."""
+    ref, turn = leader.data.get("href"), leader.data.get("turn", 0.0)
+    if not isinstance(ref, float):
+        return leader.pose[2]
+    return ref + (turn if isinstance(turn, float) else 0.0)
 
 
 def leader_arm(leader: State) -> Point:
