@@ -207,11 +207,16 @@ def formation_clearance(view: View) -> float:
 
 def box_path(view: View) -> list[Point]:
     """The leader's plan for the box centre: waypoints to the goal around sensed obstacles."""
-    box = box_seen(view)
-    start = (box.x, box.y) if box is not None else box_estimate(view)
+    start = box_centre(view)
     clearance = formation_clearance(view)
     bounds = arena_bounds(view, clearance)
     return plan(start, goal_center(view), obstacle_points(view), clearance, bounds=bounds)
+
+
+def box_centre(view: View) -> Point:
+    """The box centre: as sensed, else as this robot estimates it (`box_estimate`)."""
+    box = box_seen(view)
+    return (box.x, box.y) if box is not None else box_estimate(view)
 
 
 def box_estimate(view: View) -> Point:
@@ -228,8 +233,7 @@ def latch_dir(view: View) -> Point:
     the box centre (docking places a robot outward of its anchor, on that line).
     """
     x, y, th = obs_of(view).pose
-    box = box_seen(view)
-    bx, by = (box.x, box.y) if box is not None else box_estimate(view)
+    bx, by = box_centre(view)
     c, s = math.cos(th), math.sin(th)
     fx, fy = c * (bx - x) + s * (by - y), -s * (bx - x) + c * (by - y)
     norm = math.hypot(fx, fy)
@@ -351,8 +355,7 @@ def lead_flow(view: View) -> Actuation:
         return _backup(view)
     path = box_path(view)
     goal = goal_center(view)
-    box = box_seen(view)
-    start = (box.x, box.y) if box is not None else box_estimate(view)
+    start = box_centre(view)
     wx, wy = path[0]
     dist = math.hypot(wx - start[0], wy - start[1])
     speed = float(p(view, "speed_mps"))
@@ -424,8 +427,7 @@ def formation_rate(view: View) -> float | None:
     against the box's torques."""
     if p(view, "carry") != "lengthwise" or not holonomic(view) or view.obs is None:
         return None
-    box = box_seen(view)
-    start = (box.x, box.y) if box is not None else box_estimate(view)
+    start = box_centre(view)
     wx, wy = box_path(view)[0]
     v = (wx - start[0], wy - start[1])
     if math.hypot(v[0], v[1]) < 1e-6:
