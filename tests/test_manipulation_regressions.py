@@ -167,6 +167,7 @@ CHAOS = {
     (6, 7230): "a leader pinned by the box at an obstacle: followers drove its reflex's command",
     (15, 2820): "a leader paused past the run's end held Lead to the end beside its successor",
     (22, 7533): "a holonomic leader twisted by the box swung its followers round: a grasp broke",
+    (23, 1470): "a leader lapsed in a partition pushed on blind into an obstacle: a grasp broke",
 }
 
 
@@ -300,3 +301,23 @@ def test_a_robot_back_from_a_pause_does_not_take_the_lead_on_a_naming_since_over
     heir = _follower(3, {2: _state(2, FOLLOW, 2), 4: _state(4, FOLLOW, 1)}, stall_s=2.0)
     heir.gone, heir.vars = {1: _state(1, WAIT, 5, heir=3)}, {**heir.vars, "term": 4}
     assert _implicit_take(heir)
+
+
+def test_an_implicit_team_pushes_on_for_a_resigner_but_not_for_a_lapsed_or_lost_leader() -> None:
+    """`flows.steerless`: nobody leads. A resigner waiting (or just out of its wait) is backing
+    off, and its heir feels that only if the followers push on; a leader whose lease lapsed,
+    or one lost while leading, steers no more, and the followers hold (`--replay 23:1470`)."""
+    resigning = _follower(2, {1: _state(1, WAIT, 3, heir=2), 3: _state(3, FOLLOW, 3)})
+    assert not flows.steerless(resigning)
+    gave = _follower(2, {1: _state(1, FOLLOW, 3, heir=2), 3: _state(3, FOLLOW, 3)})
+    assert not flows.steerless(gave)
+    lapsed = State(1, 9, 5.0, FOLLOW, 3, data={"lapsed": True, "heir": -1})
+    assert flows.steerless(_follower(2, {1: lapsed, 3: _state(3, FOLLOW, 3)}))
+    me_lapsed = _follower(1, {2: _state(2, FOLLOW, 3)})
+    me_lapsed.vars = {**me_lapsed.vars, "lapsed": True}
+    assert flows.steerless(me_lapsed)
+    lost = _follower(2, {3: _state(3, FOLLOW, 3)})
+    lost.gone = {1: _state(1, LEAD, 3)}
+    assert flows.steerless(lost)
+    lost.gone = {1: _state(1, LEAD, 2)}  # a leader lost long ago: the team led on since
+    assert not flows.steerless(lost)

@@ -189,7 +189,25 @@ def test_a_leader_cut_off_across_its_arbiters_failover_gives_up_before_the_grace
     told_s = min(t.t_s for t in trace if t.robot == 8 and t.reason == "peer_lost")
     (gave_up,) = [t for t in trace if t.robot == 8 and t.reason == "unregistered"]
     assert gave_up.source == "AttachLead" and gave_up.t_s < told_s + 5.0  # within the grace
-    granted = [t.t_s for t in trace if t.robot == 1 and t.reason == "granted" and t.t_s > told_s]
-    assert granted and min(granted) > gave_up.t_s  # robot 1 led only once robot 8 had let go
+    led = [t_s for t_s, r, (mode, obj, _) in _log(wr).roles if (mode, obj) == ("AttachLead", 2)]
+    others = [t_s for t_s in led if t_s > told_s]
+    assert others and min(others) > gave_up.t_s  # led again only once robot 8 had let go
     welcomed = [t for t in trace if t.robot == 8 and t.reason == "welcomed"]
     assert len(welcomed) == len(wr.world.scenario.robots) - 2  # every survivor took it back
+
+
+def test_a_carrier_lost_at_the_tick_of_the_delivery_leaves_the_object_delivered() -> None:
+    """22:9919: robot 3 carries object 2 (k = 2) with robot 1, which is killed 0.2 s before
+    the object reaches the goal. At the tick of the delivery robot 3 still saw the object and
+    lost a carrier, so it went back to AttachLead on it; the object was then gone, AttachLead
+    had no way out, and 19 s later it recruited robot 2 for an object delivered long before.
+    A carrier now takes the delivery at the tick it sees its object in the goal, before any
+    edge that would hold the object again."""
+    wr, _ = _replay(22, 9919)
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    delivered = {j: t_s for t_s, j in _log(wr).deliveries}
+    trace = wr.bench.trace.transitions
+    assert not [t for t in trace if t.robot == 3 and t.reason == "carrier_lost"]
+    (done,) = [t for t in trace if t.robot == 3 and t.reason == "delivered" and t.t_s < 20.0]
+    assert done.t_s == delivered[2]
+    assert not [r for t_s, r, (_, obj, _) in _log(wr).roles if obj == 2 and t_s > done.t_s]

@@ -502,7 +502,7 @@ def follow_flow(view: View) -> Actuation:
     leader = leader_state(view)
     arm = obs.arm
     if leader is None:
-        if p(view, "comm") == "implicit":
+        if p(view, "comm") == "implicit" and not steerless(view):
             return Actuation(view.cmd, grasp(view))  # keep pushing as the last leader asked
         return hold_flow(view)
     if view.now_s - leader.t_s > float(p(view, "estimate_stale_s")):
@@ -525,6 +525,24 @@ def follow_flow(view: View) -> Actuation:
     if _in_tandem(view, leader):
         return _follow_unicycle(view, leader)
     return _follow_unicycle_beside(view, leader)
+
+
+def steerless(view: View) -> bool:
+    """Nobody leads because the last leader cannot steer: its lease lapsed (this robot's or a
+    peer's, ``lapsed`` in its state), or it was lost leading (a lost robot's last state says
+    it led, with a term no robot heard has passed).
+
+    Implicit followers otherwise push on, while nobody leads, as the last leader asked: that
+    is how a resigner's heir feels it back off (`stalled`). A lapsed or lost leader is no
+    resigner: followers that pushed on drove the box blind (chaos ``--replay 23:1470``: a
+    leader whose lease lapsed in a partition pushed on as it had led, into an obstacle, while
+    five robots pushed the box on, until its grasp broke)."""
+    if view.vars.get("lapsed") is True or any(
+        s.data.get("lapsed") is True for s in view.peers.values()
+    ):
+        return True
+    newest = max((s.term for s in view.peers.values()), default=-1)
+    return any(s.role == LEAD and s.term >= newest for s in view.gone.values())
 
 
 def place_from_leader(view: View, leader: State) -> tuple[float, float, float]:

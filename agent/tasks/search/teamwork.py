@@ -448,8 +448,12 @@ def held(view: View) -> Assign:
 
 
 def delivered(view: View) -> bool:
-    """The carried object vanished by the goal: delivered and retired."""
-    return seen(view, view.int_var("obj")) is None and at_goal(view)
+    """The carried object is in the goal: seen there (the world retires it at this tick), or
+    vanished by the goal. Taken at the tick it is seen in, before any edge that would hold the
+    object again (a carrier lost, a resignation at that tick: `carrier_lost` would go back to
+    AttachLead on an object about to vanish)."""
+    o = seen(view, view.int_var("obj"))
+    return o.delivered if o is not None else at_goal(view)
 
 
 def free(view: View) -> Assign:
