@@ -156,6 +156,7 @@ def plan(
     clearance_m: float,
     depth: int = 4,
     bounds: Bounds = UNBOUNDED,
+    side: float = 0.0,
 ) -> list[Point]:
     """Waypoints from start to goal that keep clearance from the obstacle points.
 
@@ -163,6 +164,8 @@ def plan(
     the side away from it, and both halves are planned again (to a bounded depth). Detour
     points are kept within `bounds` (the arena less the clearance, as far as its walls are
     known), so that a detour beside an obstacle near a wall does not lead into the wall.
+    `side` (+1 left of the way to the goal, -1 right, 0 chosen as above) fixes the side of
+    the first detour: a leader keeps the side it chose for an obstacle (`detour_sides`).
     """
     hit = blocking(start, goal, points, clearance_m)
     if hit < 0 or depth == 0:
@@ -174,18 +177,40 @@ def plan(
     t = ((px - start[0]) * ex + (py - start[1]) * ey) / (norm * norm)
     cx, cy = start[0] + t * ex, start[1] + t * ey
     lateral = (cx - px) * nx + (cy - py) * ny
-    # Nearly head-on, either side would do: take the right one, so the choice does not flip
-    # from one replanning to the next.
-    side = 1.0 if lateral > 0.2 * clearance_m else -1.0
-    detour = _detour((px, py), (side * nx, side * ny), clearance_m, bounds)
-    if math.hypot(detour[0] - px, detour[1] - py) < clearance_m:  # a wall leaves no room
-        other = _detour((px, py), (-side * nx, -side * ny), clearance_m, bounds)
-        if math.hypot(other[0] - px, other[1] - py) >= clearance_m:
-            detour = other
+    if side != 0.0:
+        detour = _detour((px, py), (side * nx, side * ny), clearance_m, bounds)
+    else:
+        detour = _detour_either((px, py), (nx, ny), lateral, clearance_m, bounds)
     head = plan(start, detour, points, clearance_m, depth - 1, bounds)
     if ((head[0][0] - start[0]) * ex + (head[0][1] - start[1]) * ey) <= 0.0:
         head = [detour]  # a way round that starts backwards: head for the detour itself
     return head + plan(detour, goal, points, clearance_m, depth - 1, bounds)
+
+
+def _detour_either(
+    at: Point, normal: Point, lateral: float, clearance_m: float, bounds: Bounds
+) -> Point:
+    """The detour beside `at` on the side away from it (`lateral`: how far the way passes on
+    the left of it), or on the other side if a wall leaves no room there."""
+    # Nearly head-on, either side would do: take the right one, so the choice does not flip
+    # from one replanning to the next.
+    side = 1.0 if lateral > 0.2 * clearance_m else -1.0
+    nx, ny = normal
+    detour = _detour(at, (side * nx, side * ny), clearance_m, bounds)
+    if math.hypot(detour[0] - at[0], detour[1] - at[1]) < clearance_m:  # a wall leaves no room
+        other = _detour(at, (-side * nx, -side * ny), clearance_m, bounds)
+        if math.hypot(other[0] - at[0], other[1] - at[1]) >= clearance_m:
+            detour = other
+    return detour
+
+
+def path_length(start: Point, path: Sequence[Point]) -> float:
+    """The length of the polyline from start through the waypoints."""
+    total, (x, y) = 0.0, start
+    for wx, wy in path:
+        total += math.hypot(wx - x, wy - y)
+        x, y = wx, wy
+    return total
 
 
 def _detour(at: Point, normal: Point, clearance_m: float, bounds: Bounds) -> Point:

@@ -29,8 +29,10 @@ REPO = Path(__file__).resolve().parents[1]
 COMM = REPO / "scenarios" / "manipulation" / "comm-failure.toml"
 SEEDS = range(1, 21)
 # comm-failure.toml, seed 1, loss 0.3, explicit, every kind lost: the trace hash pinned before
-# loss had kinds (tests/data/trace_hashes.json then), so that variant is the old behaviour.
-ALL_KINDS_HASH = "c94783898fd4506b3eb535e1bdbaa13384e84e0bdd9e611e7996d719a37d84d8"
+# loss had kinds (tests/data/trace_hashes.json then), so that variant is the old behaviour;
+# pinned again when the leader began to keep its detour side (one `detour_side` record more,
+# the same role changes at the same times).
+ALL_KINDS_HASH = "6b0971ba4848a0a6fafcd53ab8202f688edc8ddb0870bccb391013388fdb2689"
 
 
 def _cell(loss_p: float, kinds: tuple[str, ...], comm: str) -> list[float]:

@@ -125,25 +125,30 @@ def test_the_heir_takes_over_without_a_felt_stall_once_the_resigner_has_given_up
     assert _implicit_take(_follower(4, given_up, stall_s=0.0))
 
 
-# Chaos batch seed 1, manipulation: each timed out fault-free before (the cause in brackets).
+# Chaos batches, manipulation: each timed out fault-free before (the cause in brackets).
 UNTUNED = {
-    5: "5 unicycles, box by the wall (walls as obstacles; a pivot the formation blocks)",
-    16: "3 mixed, holonomic leader held back by its lagging formation",
-    23: "6 mixed, a detour led into the wall",
-    94: "3 mixed, two unicycles abreast at the front steered apart",
-    102: "6 unicycles abreast",
-    136: "3 mixed, implicit",
-    82: "5 holonomic: contact torques turned a robot's heading and it stopped pulling",
+    (1, 5): "5 unicycles, box by the wall (walls as obstacles; a pivot the formation blocks)",
+    (1, 16): "3 mixed, holonomic leader held back by its lagging formation",
+    (1, 23): "6 mixed, a detour led into the wall",
+    (1, 94): "3 mixed, two unicycles abreast at the front steered apart",
+    (1, 102): "6 unicycles abreast",
+    (1, 136): "3 mixed, implicit",
+    (1, 82): "5 holonomic: contact torques turned a robot's heading and it stopped pulling",
+    (23, 24): "6 holonomic, the plan flipped between two ways round an obstacle by a wall",
+    (23, 333): "4 unicycles, wedged again and again on the way round it kept",
 }
 
 
-@pytest.mark.parametrize("index", sorted(UNTUNED))
-def test_generated_layouts_complete_without_faults(index: int) -> None:
-    case = Case(1, index, "manipulation")
+@pytest.mark.parametrize(("root", "index"), sorted(UNTUNED))
+def test_generated_layouts_complete_without_faults(root: int, index: int) -> None:
+    case = Case(root, index, "manipulation")
     drawn = draw(case)
     clean = Drawn(drawn.gen, fl.FaultPlan(heal_s=0.0), round(bound_s(drawn.gen), 2))
     summary = execute(clean, case.seed("run")).summary
-    what = f"{UNTUNED[index]}: rolecast chaos --replay 1:{index} --family manipulation --drop all"
+    what = (
+        f"{UNTUNED[root, index]}: rolecast chaos --replay {root}:{index} --family manipulation "
+        "--drop all"
+    )
     assert summary["completed"], f"{summary['end_reason']} at {summary['sim_time_s']} s; {what}"
     assert summary["two_leaders"] == 0, what
 

@@ -50,8 +50,10 @@ def handed_back(result: WorldRun, why: str) -> list[tuple[int, int, float, float
         if took is None or took.robot == t.robot:
             continue
         after = [u for u in later if u.t_s >= took.t_s]
-        gave = next((u for u in after if u.robot == took.robot and u.source == "Lead"), None)
-        if gave is None or gave.target == "Lead" or gave.reason != "return_lead":
+        gave = next(
+            (u for u in after if u.robot == took.robot and u.source == "Lead" != u.target), None
+        )
+        if gave is None or gave.reason != "return_lead":
             continue
         if any(u.robot == t.robot and u.target == "Lead" and u.t_s >= gave.t_s for u in after):
             out.append((t.robot, took.robot, took.t_s, gave.t_s))

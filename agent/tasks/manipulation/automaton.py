@@ -297,7 +297,7 @@ def _must_back_up_alone(view: View) -> bool:
 
 
 def _backing_up(view: View) -> Mapping[str, Value]:
-    return {"reason": "backup", "lead_s": 0.0, "wedged_s": 0.0}
+    return {**f.side_failed(view), "reason": "backup", "lead_s": 0.0, "wedged_s": 0.0}
 
 
 def _backup_over_alone(view: View) -> bool:
@@ -318,7 +318,10 @@ def _resigning(view: View) -> Mapping[str, Value]:
     # Offered to all, answered by those still heard from: a teammate that died (forgotten by
     # the failure detector) will never answer, and the leader would wait for it for good.
     answers = 1 if f.passing(view) else max(1, len(view.peers))  # passing: the heir alone
-    return {**_offered(view, answers), **_gave_up(view), "heir": heir, "heir_for": "resign"}
+    return {
+        **_offered(view, answers), **_gave_up(view), **f.side_failed(view),
+        "heir": heir, "heir_for": "resign",
+    }  # fmt: skip
 
 
 def _returning(view: View) -> Mapping[str, Value]:
@@ -650,6 +653,8 @@ def _lead_edges() -> list[Edge]:
              send=_offer_all, emits=offer, name="resign"),
         Edge(LEAD, LEAD, S, priority=0, guard=_must_back_up_alone, reset=_backing_up,
              name="back_up_alone"),
+        Edge(LEAD, LEAD, S, priority=-3, guard=f.side_changed, reset=f.keep_side,
+             name="detour_side"),
         Edge(LEAD, LEAD, S, priority=-1, guard=_backup_over_alone, reset=_resume_goal,
              name="backup_over_alone"),
         Edge(LEAD, LEAD, S, priority=10, guard=_stale_request, receive="request",
@@ -754,6 +759,9 @@ def _variables() -> list[Variable]:
         Variable("heir", -1),  # whom this robot, leaving Lead, names to take over (implicit)
         Variable("heir_for", ""),  # and why: request, return or resign, as an offer says
         Variable("best_d", math.inf),
+        Variable("side", 0.0),  # the side a leader passes the obstacle in its way on (flows)
+        Variable("side_x", math.inf),  # and that obstacle's nearest point
+        Variable("side_y", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
         Variable("reason", "goal"),

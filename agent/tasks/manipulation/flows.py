@@ -20,7 +20,7 @@ import math
 from collections.abc import Collection, Mapping
 from typing import Any
 
-from agent.automaton.model import Actuation, View
+from agent.automaton.model import Actuation, Value, View
 from agent.controllers import (
     UNBOUNDED,
     Bounds,
@@ -32,6 +32,7 @@ from agent.controllers import (
     holonomic_to,
     limit_norm,
     limit_turn,
+    path_length,
     plan,
     to_world,
     unicycle_to,
@@ -206,11 +207,85 @@ def formation_clearance(view: View) -> float:
 
 
 def box_path(view: View) -> list[Point]:
-    """The leader's plan for the box centre: waypoints to the goal around sensed obstacles."""
+    """The leader's plan for the box centre: waypoints to the goal around sensed obstacles,
+    round the first one on the side this robot chose for it (`detour_side`)."""
     start = box_centre(view)
     clearance = formation_clearance(view)
     bounds = arena_bounds(view, clearance)
-    return plan(start, goal_center(view), obstacle_points(view), clearance, bounds=bounds)
+    points = obstacle_points(view)
+    side = _kept_side(view, start, points, clearance)
+    return plan(start, goal_center(view), points, clearance, bounds=bounds, side=side)
+
+
+SIDE_SWITCH = 1.5  # a kept detour side is given up once its way is this much longer
+
+
+def _kept_side(view: View, start: Point, points: list[Point], clearance: float) -> float:
+    """The side kept for the first obstacle in the way (0: none kept for it)."""
+    side = view.float_var("side")
+    hit = blocking(start, goal_center(view), points, clearance)
+    if side == 0.0 or hit < 0:
+        return 0.0
+    px, py = points[hit]
+    same = math.hypot(px - view.float_var("side_x"), py - view.float_var("side_y")) < clearance
+    return side if same else 0.0
+
+
+def detour_side(view: View) -> tuple[float, float, float] | None:
+    """The side to pass the first obstacle in the way on (+1 left, -1 right), with the
+    obstacle point, or None with nothing in the way: the side kept for that obstacle while
+    its way is at most SIDE_SWITCH times the other's, else the side of the shorter way.
+
+    A leader that chose afresh each tick flipped between two ways round an obstacle by a
+    wall (one squeezed by the wall, one round the far side) whenever the box's motion moved
+    the obstacle's nearest point or the wall's room across a threshold; the box, pulled
+    half one way and half the other, went straight on into the obstacle, and the leader
+    resigned at it over and over (chaos ``--replay 23:24``, ``4:2025``)."""
+    start = box_centre(view)
+    clearance = formation_clearance(view)
+    points = obstacle_points(view)
+    hit = blocking(start, goal_center(view), points, clearance)
+    if hit < 0:
+        return None
+    bounds, goal = arena_bounds(view, clearance), goal_center(view)
+    ways = {
+        side: path_length(start, plan(start, goal, points, clearance, bounds=bounds, side=side))
+        for side in (1.0, -1.0)
+    }
+    kept = _kept_side(view, start, points, clearance)
+    if kept != 0.0 and ways[kept] <= SIDE_SWITCH * ways[-kept]:
+        side = kept
+    else:
+        side = 1.0 if ways[1.0] < ways[-1.0] else -1.0
+    return side, points[hit][0], points[hit][1]
+
+
+def side_changed(view: View) -> bool:
+    """The side to pass the obstacle in the way on is not the one kept, or the obstacle's
+    nearest point has moved on by half the clearance (along a long obstacle: the point kept
+    follows it, and so does the side)."""
+    choice = detour_side(view)
+    if choice is None:
+        return False
+    moved = math.hypot(choice[1] - view.float_var("side_x"), choice[2] - view.float_var("side_y"))
+    return choice[0] != view.float_var("side") or moved > 0.5 * formation_clearance(view)
+
+
+def side_failed(view: View) -> Mapping[str, Value]:
+    """A leader wedged on its way round an obstacle (resigning, or backing up alone) takes
+    the other way when it leads there again: the way it kept is blocked by what it could
+    not sense (chaos ``--replay 23:333``: pressed against the obstacle on the side it kept,
+    four times, when the other way was clear and shorter)."""
+    if view.float_var("wedged_s") >= float(p(view, "wedge_s_max")):
+        return {"side": -view.float_var("side")}
+    return {}
+
+
+def keep_side(view: View) -> Mapping[str, Value]:
+    """Keep the side chosen, and the obstacle point it is for."""
+    choice = detour_side(view)
+    assert choice is not None  # the guard found an obstacle in the way
+    return {"side": choice[0], "side_x": choice[1], "side_y": choice[2]}
 
 
 def box_centre(view: View) -> Point:
