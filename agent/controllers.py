@@ -165,7 +165,7 @@ def plan(
     points are kept within `bounds` (the arena less the clearance, as far as its walls are
     known), so that a detour beside an obstacle near a wall does not lead into the wall.
     `side` (+1 left of the way to the goal, -1 right, 0 chosen as above) fixes the side of
-    the first detour: a leader keeps the side it chose for an obstacle (`detour_sides`).
+    the first detour: a leader keeps the side it chose for an obstacle (`flows.detour_side`).
     """
     hit = blocking(start, goal, points, clearance_m)
     if hit < 0 or depth == 0:
@@ -181,10 +181,27 @@ def plan(
         detour = _detour((px, py), (side * nx, side * ny), clearance_m, bounds)
     else:
         detour = _detour_either((px, py), (nx, ny), lateral, clearance_m, bounds)
-    head = plan(start, detour, points, clearance_m, depth - 1, bounds)
-    if ((head[0][0] - start[0]) * ex + (head[0][1] - start[1]) * ey) <= 0.0:
-        head = [detour]  # a way round that starts backwards: head for the detour itself
+    if math.hypot(start[0] - px, start[1] - py) < clearance_m:
+        head = [_escape(start, (px, py), detour, clearance_m, bounds), detour]
+    else:
+        head = plan(start, detour, points, clearance_m, depth - 1, bounds)
+        if ((head[0][0] - start[0]) * ex + (head[0][1] - start[1]) * ey) <= 0.0:
+            head = [detour]  # a way round that starts backwards: head for the detour itself
     return head + plan(detour, goal, points, clearance_m, depth - 1, bounds)
+
+
+ESCAPE_TURN = 0.6  # rad: how far round the obstacle point an escape waypoint leads
+
+
+def _escape(start: Point, at: Point, detour: Point, clearance_m: float, bounds: Bounds) -> Point:
+    """A start already within clearance of obstacle point `at` heads out to the clearance
+    circle, part of the way round towards the detour: the way to the detour itself would
+    cut inside the circle, where the formation touches the obstacle."""
+    here = math.atan2(start[1] - at[1], start[0] - at[0])
+    there = math.atan2(detour[1] - at[1], detour[0] - at[0])
+    turn = max(-ESCAPE_TURN, min(ESCAPE_TURN, math.remainder(there - here, 2.0 * math.pi)))
+    r = 1.05 * clearance_m
+    return _within((at[0] + r * math.cos(here + turn), at[1] + r * math.sin(here + turn)), bounds)
 
 
 def _detour_either(

@@ -9,6 +9,7 @@ now keeps the side it chose for an obstacle while that way is at most 1.5 times 
 
 from __future__ import annotations
 
+import math
 from random import Random
 
 from agent.automaton.model import View
@@ -63,11 +64,28 @@ def test_a_kept_side_is_given_up_when_its_way_gets_much_longer_or_the_obstacle_i
     near = flows.detour_side(_leader((4.0, 1.8), (7.0, 1.2), -1.0, reach=1.0))
     assert near is not None and near[0] == -1.0  # below: 9.8 m, above: 8.3 m, kept
     assert flows.detour_side(_leader((4.0, 1.8), (7.0, 1.2), 0.0, reach=1.0)) == (1.0, 7.0, 1.2)
-    squeezed = flows.detour_side(_leader((4.0, 2.0), (7.0, 1.6), -1.0, reach=1.0))
-    assert squeezed is not None and squeezed[0] == 1.0  # below: 16.8 m (no room), above: 8.6 m
+    squeezed = flows.detour_side(_leader((6.0, 2.6), (7.0, 1.9), -1.0, reach=1.0))
+    assert squeezed is not None and squeezed[0] == 1.0  # below: 11.4 m (no room), above: 7.0 m
     other = _leader((3.0, 2.5), (7.0, 2.2), 1.0)
     other.vars = {**other.vars, "side_x": 2.0, "side_y": 7.0}  # kept for another obstacle
     choice = flows.detour_side(other)
     assert choice is not None and choice[0] == -1.0
     assert flows.side_changed(other)
     assert not flows.side_changed(_leader((3.0, 2.5), (7.0, 2.2), -1.0))
+
+
+def test_a_box_already_too_near_an_obstacle_heads_out_before_it_goes_round() -> None:
+    """Chaos ``--replay 25:1182``: the box 0.77 m from an obstacle point, with 1.2 m of
+    clearance, headed straight for its detour, cutting inside the clearance, and a follower
+    pinned at the obstacle was stretched until its grasp broke. The first waypoint is now on
+    the clearance circle, part of the way round towards the detour."""
+    point, start = (5.0, 0.0), (4.5, 0.4)  # 0.64 m from the point, clearance 1 m
+    path = plan(start, GOAL, [point], 1.0, side=1.0)
+    out, detour = path[0], path[1]
+    assert math.hypot(out[0] - point[0], out[1] - point[1]) >= 1.0
+    here = math.atan2(start[1] - point[1], start[0] - point[0])
+    went = math.atan2(out[1] - point[1], out[0] - point[0])
+    assert 0.0 < abs(math.remainder(went - here, 2.0 * math.pi)) <= 0.6 + 1e-9
+    assert detour[1] > 0.0 and path[-1] == GOAL  # then round the left, as the side says
+    far = plan((0.0, 0.0), GOAL, [point], 1.0, side=1.0)  # from outside: no escape point
+    assert math.hypot(far[0][0] - point[0], far[0][1] - point[1]) >= 1.5 - 1e-9

@@ -136,6 +136,7 @@ UNTUNED = {
     (1, 82): "5 holonomic: contact torques turned a robot's heading and it stopped pulling",
     (23, 24): "6 holonomic, the plan flipped between two ways round an obstacle by a wall",
     (23, 333): "4 unicycles, wedged again and again on the way round it kept",
+    (23, 1023): "3 holonomic, k = 3: wedged on both ways round, the box within the clearance",
 }
 
 
@@ -173,6 +174,8 @@ CHAOS = {
     (15, 2820): "a leader paused past the run's end held Lead to the end beside its successor",
     (22, 7533): "a holonomic leader twisted by the box swung its followers round: a grasp broke",
     (23, 1470): "a leader lapsed in a partition pushed on blind into an obstacle: a grasp broke",
+    (25, 1182): "a box led round an obstacle within its clearance: a pinned follower's grasp broke",
+    (25, 1320): "a leader that had confirmed its requester elected itself on another's loss",
 }
 
 
@@ -290,6 +293,26 @@ def test_a_heard_resigners_naming_elects_its_heir_when_another_robot_is_lost() -
         view.gone, view.msg = {3: _state(3, FOLLOW, 2)}, lost
     assert {r: failover.named_heir(v) for r, v in views.items()} == {1: 5, 4: 5, 5: 5}
     assert [r for r, v in views.items() if failover._elect_me(v)] == [5]
+
+
+def test_a_leader_that_confirmed_its_requester_counts_its_own_naming_on_another_loss() -> None:
+    """Chaos `--replay 25:1320` (found on the escape planner's trajectories): robot 2 granted
+    robot 5's request, got its accept and confirmed it (Follow, naming robot 5, term 3); the
+    confirm was still in flight when robot 1 (a follower, paused) was lost. Nobody led: robot
+    2, the lowest survivor, elected itself, and robot 5, the heir robot 2's State names, took
+    the lead too. The naming robot counts its own naming, as its peers do from its State."""
+    lost = Event(1, 1, 19.9, 0, failover.PEER_LOST, data={"peer": 1, "reason": "paused"})
+    confirmed = _follower(2, {5: _state(5, "Accept", 3), 3: _state(3, FOLLOW, 3)})
+    confirmed.vars = {**confirmed.vars, "term": 3, "heir": 5, "heir_for": "request"}
+    confirmed.gone, confirmed.msg = {1: _state(1, FOLLOW, 2)}, lost
+    assert failover.named_heir(confirmed) == 5
+    assert not failover._elect_me(confirmed) and failover._elect_other(confirmed)
+    heir = _follower(5, {2: _state(2, FOLLOW, 3, heir=5), 3: _state(3, FOLLOW, 3)})
+    heir.vars = {**heir.vars, "term": 3}
+    heir.gone, heir.msg = {1: _state(1, FOLLOW, 2)}, lost
+    assert failover.named_heir(heir) == 5 and failover._elect_me(heir)
+    confirmed.peers = {**confirmed.peers, 5: _state(5, LEAD, 4)}  # the heir led on since
+    assert failover.named_heir(confirmed) is None
 
 
 def test_a_robot_back_from_a_pause_does_not_take_the_lead_on_a_naming_since_overtaken() -> None:

@@ -87,16 +87,25 @@ def named_heir(view: View) -> int | None:
     not the heir's lead elected itself, the lowest survivor, beside the heir). The one that
     named it need not be the robot lost (`--replay 21:8100`: a follower paused past the
     deadline as an implicit hand-over was under way; the lowest survivor, hearing the lead
-    gone, elected itself in the tick the heir took the lead).
+    gone, elected itself in the tick the heir took the lead). Nor need it be another robot:
+    the robot that named the heir counts its own naming, as its peers do from its State (it
+    is called here in Follow or Accept, never in Lead). A leader that had confirmed its
+    requester, which still waited for the confirm, elected itself on another robot's loss as
+    the lowest survivor, while the requester took the lead as the heir named (`25:1320`).
     """
     known = (*view.gone.values(), *view.peers.values())
-    named = [s for s in known if s.role != LEAD and int(s.data.get("heir", -1)) >= 0]
+    named = [
+        (s.term, s.role == WAIT, int(s.data.get("heir", -1)))
+        for s in known
+        if s.role != LEAD and int(s.data.get("heir", -1)) >= 0
+    ]
+    if view.int_var("heir") >= 0:  # its own naming, as its peers read it in its State
+        named.append((view.int_var("term"), False, view.int_var("heir")))
     if not named:
         return None
-    last = max(named, key=lambda s: (s.term, s.role == WAIT))
-    heir = int(last.data["heir"])
+    last_term, _, heir = max(named, key=lambda n: (n[0], n[1]))
     terms = [view.int_var("term"), *(s.term for s in known)]
-    if last.term < max(terms) or (heir != view.robot and heir not in view.peers):
+    if last_term < max(terms) or (heir != view.robot and heir not in view.peers):
         return None
     return heir
 
