@@ -36,8 +36,10 @@ def test_a_final_state_gives_its_kind(modes: dict[int, str], kind: str) -> None:
 
 
 # Seeds of the paper's scenario at τ = 0.2 that reach the 2,400 s timeout with a carrying team
-# boxed in (found by `rolecast sweep tau scenarios/search/paper.toml --taus 0.2 --runs 50`).
-NAVIGATION_SEEDS = (11, 12)
+# boxed in (found by `rolecast sweep tau scenarios/search/paper.toml --taus 0.2 --runs 50`:
+# 12, 22, 44 and 49 since carriers let go at the tick they see their object in the goal;
+# 11 and 12 before).
+NAVIGATION_SEEDS = (12, 22)
 
 
 @pytest.mark.slow
