@@ -166,6 +166,7 @@ def plan(
     known), so that a detour beside an obstacle near a wall does not lead into the wall.
     `side` (+1 left of the way to the goal, -1 right, 0 chosen as above) fixes the side of
     the first detour: a leader keeps the side it chose for an obstacle (`flows.detour_side`).
+    A start already within clearance of the point heads out first (`_escape`).
     """
     hit = blocking(start, goal, points, clearance_m)
     if hit < 0 or depth == 0:
