@@ -629,8 +629,7 @@ def place_from_leader(view: View, leader: State) -> tuple[float, float, float]:
     heading this robot kept."""
     me, them = offset(view, view.robot), offset(view, leader.sender)
     rx, ry = me[0] - them[0], me[1] - them[1]
-    ref = leader.data.get("href")
-    lth = float(ref) if isinstance(ref, float) else leader.pose[2]
+    lth = carrying_heading(leader)
     c, s = math.cos(lth), math.sin(lth)
     return c * rx + s * ry, -s * rx + c * ry, wrap(view.float_var("heading_ref") - lth)
 
@@ -641,10 +640,16 @@ def leader_frame(leader: State) -> float:
     heading of its body, which the box's torques twist (a holonomic leader twisted by 80°
     swung its followers' places round it until a grasp broke: chaos ``--replay 22:7533``).
     A leader whose state lacks ``href``: its body's heading."""
-    ref, turn = leader.data.get("href"), leader.data.get("turn", 0.0)
-    if not isinstance(ref, float):
+    turn = leader.data.get("turn", 0.0)
+    if not isinstance(leader.data.get("href"), float):
         return leader.pose[2]
-    return ref + (turn if isinstance(turn, float) else 0.0)
+    return carrying_heading(leader) + (turn if isinstance(turn, float) else 0.0)
+
+
+def carrying_heading(leader: State) -> float:
+    """The heading the leader began to carry at (``href``), or its body's if its state lacks it."""
+    ref = leader.data.get("href")
+    return ref if isinstance(ref, float) else leader.pose[2]
 
 
 def leader_arm(leader: State) -> Point:
