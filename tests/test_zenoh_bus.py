@@ -208,15 +208,21 @@ async def test_a_burst_wakes_the_loop_far_fewer_times_than_messages(
         before = a.stats
         sender.stdin.write(b"burst\n")
         await sender.stdin.drain()
+        # The loop is kept busy (as by a long step) while the burst lands, so what is counted
+        # is the mechanism, not how often a loaded machine lets the loop drain mid-burst: the
+        # first sample schedules one drain and the others join its batch. (Measured free, the
+        # loop drains mid-burst 0.001-0.4 times a message, depending on the machine's load.)
+        deadline = time.monotonic() + WAIT_S
+        while a.stats.received - before.received < count and time.monotonic() < deadline:
+            time.sleep(0.005)  # blocking the loop is the point
         with contextlib.suppress(TimeoutError):  # a shortfall is reported by the assert below
             await until(lambda: len(got) >= count)
         wakeups = a.stats.wakeups - before.wakeups
-        print(f"burst: {count} messages, {wakeups} wake-ups ({wakeups / count:.4f} per message)")
+        print(f"burst: {count} messages, {wakeups} wake-ups")
         assert got == list(range(count)), f"{len(got)} of {count} arrived, {a.stats}"
-        # Typically 0.001-0.03 wake-ups a message alone; with both cores busy with other
-        # processes up to 0.075 was seen, and late in the full suite (a pytest process that
-        # has run 700 tests) 0.12-0.13. One wake-up per message would be 1.
-        assert wakeups < count / 4
+        # One for the burst's batch, at most one more for a warm-up drained just before the
+        # loop was blocked. One wake-up per message would be 2000.
+        assert wakeups <= 2
         sender.stdin.close()
         assert await asyncio.wait_for(sender.wait(), WAIT_S) == 0
     finally:
