@@ -540,6 +540,7 @@ class RoleEngine:
             if self._lapsed_s == math.inf:  # it lapsed since the last step
                 self._lapsed_s = min(now_s, max(previous_s, until_s))
             self._barred = self._enters_exclusive
+        self._view.lapsed_s = self._lapsed_s
 
     def _disputed(self) -> bool:
         """A peer this robot hears still heard, within a heartbeat deadline of its latest

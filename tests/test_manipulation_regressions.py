@@ -176,6 +176,8 @@ CHAOS = {
     (23, 1470): "a leader lapsed in a partition pushed on blind into an obstacle: a grasp broke",
     (25, 1182): "a box led round an obstacle within its clearance: a pinned follower's grasp broke",
     (25, 1320): "a leader that had confirmed its requester elected itself on another's loss",
+    (25, 6018): "a unicycle leader turned on the spot: its followers swung round it, one broke",
+    (27, 1308): "a claim lapsed as it was taken was dropped on its predecessor's old Lead",
 }
 
 
@@ -349,3 +351,31 @@ def test_an_implicit_team_pushes_on_for_a_resigner_but_not_for_a_lapsed_or_lost_
     assert flows.steerless(lost)
     lost.gone = {1: _state(1, LEAD, 2)}  # a leader lost long ago: the team led on since
     assert not flows.steerless(lost)
+
+
+def test_followers_feed_forward_the_leaders_frame_turning_not_its_bodys() -> None:
+    """`flows.leader_frame_rate`: a unicycle leader turning on the spot (or a holonomic one
+    keeping its heading) turns its body, not the frame its followers' places are in; fed its
+    body's rate, holonomic followers swung round it until a grasp broke (`--replay 25:6018`)."""
+    spinning = State(2, 1, 5.0, LEAD, 3, data={"href": 0.6, "uw": -1.0, "ux": 0.0})
+    assert flows.leader_frame_rate(spinning) == 0.0
+    turning_the_box = State(2, 1, 5.0, LEAD, 3, data={"href": 0.6, "uw": -0.4, "wf": 0.25})
+    assert flows.leader_frame_rate(turning_the_box) == 0.25
+    no_reference = State(2, 1, 5.0, LEAD, 3, data={"uw": -1.0})  # its frame is its body's
+    assert flows.leader_frame_rate(no_reference) == -1.0
+    assert flows.leader_frame(no_reference) == no_reference.pose[2]
+
+
+def test_a_lapsed_claim_ends_on_a_leader_heard_since_the_lapse_not_on_an_older_state() -> None:
+    """`failover._superseded`: robot 4 took the lead (term 2) from robot 2, whose last state it
+    heard (lost broadcasts since) still said Lead, term 1, sent before the hand-over; robot 4's
+    lease lapsed at once, it dropped its claim on that old state, and nobody led again
+    (`--replay 27:1308`). A state sent since the lapse, or a higher term, still ends it."""
+    old_lead = State(2, 1, 27.1, LEAD, 1)
+    lapsed = _follower(4, {2: old_lead, 3: _state(3, FOLLOW, 1)})
+    lapsed.vars = {**lapsed.vars, "term": 2, "lapsed": True, "lapsed_at_s": 27.8}
+    assert not failover._superseded(lapsed)
+    lapsed.peers = {2: State(2, 9, 27.9, LEAD, 1), 3: _state(3, FOLLOW, 1)}
+    assert failover._superseded(lapsed)  # led since: the team replaced it
+    lapsed.peers = {2: State(2, 1, 27.1, FOLLOW, 3), 3: _state(3, FOLLOW, 1)}
+    assert failover._superseded(lapsed)  # a higher term, however old the state

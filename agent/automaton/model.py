@@ -24,6 +24,7 @@ itself holds no state and can be drawn, composed and analysed without running an
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import KW_ONLY, dataclass, field
 from random import Random  # seeded instances only; never the module-level generator
@@ -82,6 +83,7 @@ class View:
         "cmd",
         "dt_s",
         "gone",
+        "lapsed_s",
         "lease_valid",
         "memo",
         "msg",
@@ -110,6 +112,7 @@ class View:
         self.awaiting: frozenset[tuple[str, int]] = frozenset()
         self.cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the flow's latest command
         self.lease_valid = True  # this robot's lease on exclusive modes runs (agent.engine)
+        self.lapsed_s = math.inf  # when the lease ended, while it has lapsed (else inf)
         # The engine moves `stamp` on whenever anything but `msg` may have changed (a step
         # begins, a variable is assigned, a peer's state heard, ...): `per_state` keys on it.
         self.stamp = 0

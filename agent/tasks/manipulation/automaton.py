@@ -769,6 +769,7 @@ def _variables() -> list[Variable]:
         Variable("resigned", False),
         Variable("saw_lead", False),
         Variable("lapsed", False),  # this robot's lease lapsed while it led (failover)
+        Variable("lapsed_at_s", 0.0),  # when it found its lease lapsed (failover)
         Variable("elect_due", False),  # a loss found the lead gone, nobody elected yet
         Variable("resigned_at_s", 0.0),
         Variable("heading_ref", 0.0),  # a holonomic robot's heading as it began to carry

@@ -226,7 +226,7 @@ def _count_as_pass(view: View) -> Mapping[str, Value]:
 
 
 def _lapsed(view: View) -> Mapping[str, Value]:
-    return {"lapsed": True, "heir": -1}
+    return {"lapsed": True, "heir": -1, "lapsed_at_s": min(view.now_s, view.lapsed_s)}
 
 
 def _lease_back(view: View) -> bool:
@@ -239,12 +239,17 @@ def _lease_back(view: View) -> bool:
 
 def _superseded(view: View) -> bool:
     """A lapsed claim ends once a higher term is seen, or another robot is heard to lead (or
-    wait, which only a leader enters): the team replaced this robot while it was not heard,
-    maybe with a lower term (it elected among those it still heard), and when that leader
-    hands the lead on, the old claim must not come back beside its heir."""
-    term = view.int_var("term")
+    wait, which only a leader enters) in a state sent since the lapse: the team replaced this
+    robot while it was not heard, maybe with a lower term (it elected among those it still
+    heard), and when that leader hands the lead on, the old claim must not come back beside
+    its heir. A state sent before the lapse tells of no replacement: the lead as it stood then,
+    maybe its own predecessor's, lost broadcasts since (chaos ``--replay 27:1308``: a robot
+    whose lease lapsed as it took the lead dropped its claim on its predecessor's Lead of a
+    lower term, sent before the hand-over, and nobody led again). `_lease_back` still waits
+    while any state, however old, says a peer holds the lead."""
+    term, since = view.int_var("term"), view.float_var("lapsed_at_s")
     return bool(view.vars["lapsed"]) and any(
-        s.term > term or s.role in HOLDS_LEAD for s in view.peers.values()
+        s.term > term or (s.role in HOLDS_LEAD and s.t_s >= since) for s in view.peers.values()
     )
 
 

@@ -587,7 +587,7 @@ def follow_flow(view: View) -> Actuation:
         u = follow_holonomic(
             obs.pose,
             (leader.pose[0], leader.pose[1], leader_frame(leader)),
-            leader_velocity(view, leader),
+            (*leader_velocity(view, leader)[:2], leader_frame_rate(leader)),
             place_from_leader(view, leader),
             (k, k, float(p(view, "heading_gain"))),
             to_world(obs.pose, arm[0], arm[1]),
@@ -644,6 +644,22 @@ def leader_frame(leader: State) -> float:
     if not isinstance(leader.data.get("href"), float):
         return leader.pose[2]
     return carrying_heading(leader) + (turn if isinstance(turn, float) else 0.0)
+
+
+def leader_frame_rate(leader: State) -> float:
+    """The rate at which `leader_frame` turns, fed forward with the leader's velocity: the
+    rate it turns the formation at (``wf``, carrying lengthwise), else none for a leader whose
+    frame is fixed by ``href``. Not the leader's body's turn rate: a unicycle leader turning on
+    the spot, or a holonomic one keeping its heading, turns its body and not the box, and
+    followers fed that rate swung round it while their places stood still, until a grasp broke
+    (chaos ``--replay 25:6018``: a unicycle leader turning on the spot at 1 rad/s in a team of
+    five). A leader whose state lacks ``href``: its commanded turn rate."""
+    wf, uw = leader.data.get("wf"), leader.data.get("uw", 0.0)
+    if isinstance(wf, float):
+        return wf
+    if isinstance(leader.data.get("href"), float):
+        return 0.0
+    return uw if isinstance(uw, float) else 0.0
 
 
 def carrying_heading(leader: State) -> float:
