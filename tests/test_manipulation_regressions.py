@@ -178,6 +178,7 @@ CHAOS = {
     (25, 1320): "a leader that had confirmed its requester elected itself on another's loss",
     (25, 6018): "a unicycle leader turned on the spot: its followers swung round it, one broke",
     (27, 1308): "a claim lapsed as it was taken was dropped on its predecessor's old Lead",
+    (27, 447): "a leader that resigned wedged, led again on a request, resigned at once: a loop",
 }
 
 

@@ -581,11 +581,11 @@ def _settled(view: View) -> Effect:
     return Effect({"elect_due": False})
 
 
-def _restart(name: str) -> Action:
-    """An entry action that restarts timer `name`."""
+def _restart(*names: str) -> Action:
+    """An entry action that restarts the timers `names`."""
 
     def action(view: View) -> Effect:
-        return Effect({name: 0.0})
+        return Effect(dict.fromkeys(names, 0.0))
 
     return action
 
@@ -600,8 +600,11 @@ def build() -> Automaton:
         Mode(DOCKED, arm.hold_flow, doc="holding; waiting for every teammate to dock"),
         Mode(TRANSPORT, initial=FOLLOW, on_entry=_keep_heading,
              doc="carry the box: Lead | Follow"),
-        Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_restart("lead_s"),
-             rates={"wedged_s": f.wedge_rate}, doc="plan the path and drive; broadcast state"),
+        # A leader's wedge counts from its own lead: one that resigned wedged and led again
+        # (on a request) found its old count and resigned at once (`--replay 27:447`).
+        Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True,
+             on_entry=_restart("lead_s", "wedged_s"), rates={"wedged_s": f.wedge_rate},
+             doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, arm.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
              on_exit=_settled,
              rates={"stall_s": f.stall_rate},
