@@ -43,7 +43,10 @@ def _leader(
     view.obs = Observation(0, 1, 5.0, 1, (box[0], box[1], 0.0), (0.0, 0.0, 0.0),
                            objects=(ObjectSeen(9, box[0], box[1], 1, 1.0),),
                            obstacles=(seen,))  # fmt: skip
-    view.vars = {"side": side, "side_x": obstacle[0], "side_y": obstacle[1]}
+    view.vars = {
+        "side": side, "side_x": obstacle[0], "side_y": obstacle[1],
+        "felt_x": math.inf, "felt_y": math.inf,  # nothing felt (`flows.felt`)
+    }  # fmt: skip
     return view
 
 

@@ -179,6 +179,7 @@ CHAOS = {
     (25, 6018): "a unicycle leader turned on the spot: its followers swung round it, one broke",
     (27, 1308): "a claim lapsed as it was taken was dropped on its predecessor's old Lead",
     (27, 447): "a leader that resigned wedged, led again on a request, resigned at once: a loop",
+    (27, 7884): "a lone survivor pushing from behind backed up from what it could not see, again",
 }
 
 

@@ -297,7 +297,9 @@ def _must_back_up_alone(view: View) -> bool:
 
 
 def _backing_up(view: View) -> Mapping[str, Value]:
-    return {**f.side_failed(view), "reason": "backup", "lead_s": 0.0, "wedged_s": 0.0}
+    return {
+        **f.side_failed(view), **f.felt(view), "reason": "backup", "lead_s": 0.0, "wedged_s": 0.0,
+    }  # fmt: skip
 
 
 def _backup_over_alone(view: View) -> bool:
@@ -767,6 +769,8 @@ def _variables() -> list[Variable]:
         Variable("side_y", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
+        Variable("felt_x", math.inf),  # an obstacle point a blind leader felt (`flows.felt`)
+        Variable("felt_y", math.inf),
         Variable("reason", "goal"),
         Variable("offer_reason", ""),
         Variable("resigned", False),

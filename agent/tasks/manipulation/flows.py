@@ -206,13 +206,48 @@ def formation_clearance(view: View) -> float:
     return reach + float(p(view, "robot_clearance_m"))
 
 
+def planning_points(view: View) -> list[Point]:
+    """The obstacle points a leader plans around: those in sight, and the one it last felt
+    (`felt`), if any."""
+    points = obstacle_points(view)
+    fx, fy = view.float_var("felt_x"), view.float_var("felt_y")
+    return [*points, (fx, fy)] if math.isfinite(fx) else points
+
+
+def felt(view: View) -> Mapping[str, Value]:
+    """A lone leader that backs up wedged with nothing in sight on its way (its sensors reach
+    less far than its formation: a robot pushing the box from behind, its teammate dead at the
+    front) records an obstacle point where the formation's front meets its way: the box
+    centre plus the formation's reach ahead along the way's first leg. Without it the robot
+    backed up and drove straight into what it could not see again, every 9 s, until the run
+    timed out (chaos ``--replay 27:7884``). A leader held back by a follower's arm is not
+    blind, nor is one with an obstacle in sight on its way: nothing is recorded. A leader
+    with teammates resigns instead, and records nothing: a point recorded then was tried, and
+    the resigner, leading again, went round where nothing was (8 of 450 runs that had
+    completed failed)."""
+    if view.float_var("wedged_s") < float(p(view, "wedge_s_max")) or team_throttle(view) < 0.5:
+        return {}
+    start, clearance = box_centre(view), formation_clearance(view)
+    way = box_path(view)[0]
+    if blocking(start, way, obstacle_points(view), clearance) >= 0:
+        return {}
+    dx, dy = way[0] - start[0], way[1] - start[1]
+    norm = math.hypot(dx, dy)
+    if norm < 1e-6:
+        return {}
+    dx, dy = dx / norm, dy / norm
+    front = max(offset(view, r)[0] * dx + offset(view, r)[1] * dy for r in p(view, "team"))
+    return {"felt_x": start[0] + front * dx, "felt_y": start[1] + front * dy}
+
+
 def box_path(view: View) -> list[Point]:
-    """The leader's plan for the box centre: waypoints to the goal around sensed obstacles,
-    round the first one on the side this robot chose for it (`detour_side`)."""
+    """The leader's plan for the box centre: waypoints to the goal around the obstacles it
+    knows of (`planning_points`), round the first one on the side this robot chose for it
+    (`detour_side`)."""
     start = box_centre(view)
     clearance = formation_clearance(view)
     bounds = arena_bounds(view, clearance)
-    points = obstacle_points(view)
+    points = planning_points(view)
     side = _kept_side(view, start, points, clearance)
     return plan(start, goal_center(view), points, clearance, bounds=bounds, side=side)
 
@@ -243,7 +278,7 @@ def detour_side(view: View) -> tuple[float, float, float] | None:
     resigned at it over and over (chaos ``--replay 23:24``, ``4:2025``)."""
     start = box_centre(view)
     clearance = formation_clearance(view)
-    points = obstacle_points(view)
+    points = planning_points(view)
     hit = blocking(start, goal_center(view), points, clearance)
     if hit < 0:
         return None
@@ -852,7 +887,7 @@ def cannot_turn_in_time(view: View) -> bool:
     box = box_seen(view)
     if box is None:
         return False
-    points = obstacle_points(view)
+    points = planning_points(view)
     clearance = formation_clearance(view)
     hit = blocking((box.x, box.y), goal_center(view), points, clearance)
     if hit < 0:
