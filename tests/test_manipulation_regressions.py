@@ -381,3 +381,18 @@ def test_a_lapsed_claim_ends_on_a_leader_heard_since_the_lapse_not_on_an_older_s
     assert failover._superseded(lapsed)  # led since: the team replaced it
     lapsed.peers = {2: State(2, 1, 27.1, FOLLOW, 3), 3: _state(3, FOLLOW, 1)}
     assert failover._superseded(lapsed)  # a higher term, however old the state
+
+
+def test_a_leader_whose_requester_is_lost_leads_on_rather_than_offering_the_lead_to_it() -> None:
+    """Chaos `--team --replay 9:70` (found in team mode, replayed here in bench mode): robot 1
+    took the lead on robot 2's request, robot 2 was killed, and once the obstacle was passed
+    robot 1 returned the lead to it and waited in Wait for its answer to the end of the run."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 8029280797071937183, robots=5))
+    done = run(scenario, RunOptions(seed=1, comm="explicit"), kill={2: 21.4},
+               pause={3: (10.3, 17.8)})  # fmt: skip
+    waits = [c for c in done.summary["role_changes"] if c[0] > 21.4 and c[3] == WAIT]
+    assert done.summary["completed"], (done.summary["end_reason"], waits)
+    assert done.summary["two_leaders"] == 0

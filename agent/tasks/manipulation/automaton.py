@@ -268,8 +268,12 @@ def _return_due(view: View) -> bool:
     lead_s = view.float_var("lead_s")
     if (_explicit(view) and view.int_var("prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
         return False
-    if view.vars["reason"] == "backup" and view.int_var("prev") not in view.peers:
-        return False  # nobody to give it back to: `_backup_over_alone`
+    if view.int_var("prev") not in view.peers:
+        # Nobody to give it back to: after a backup, `_backup_over_alone`; after a request,
+        # lead on. Returned to a requester lost since, the lead was offered to the dead and
+        # the leader waited for its answer to the end of the run (chaos ``--team --replay
+        # 9:70``: the requester killed 0.4 s before its obstacle was passed).
+        return False
     if view.vars["reason"] == "backup":
         return lead_s >= float(f.p(view, "backup_s"))
     return view.vars["reason"] == "request" and f.obstacle_passed(view)
