@@ -220,12 +220,11 @@ def felt(view: View) -> Mapping[str, Value]:
     front) records an obstacle point where the formation's front meets its way: the box
     centre plus the formation's reach ahead along the way's first leg. Without it the robot
     backed up and drove straight into what it could not see again, every 9 s, until the run
-    timed out (chaos ``--replay 27:7884``). A leader held back by a follower's arm is not
-    blind, nor is one with an obstacle in sight on its way: nothing is recorded. A leader
-    with teammates resigns instead, and records nothing: a point recorded then was tried, and
-    the resigner, leading again, went round where nothing was (8 of 450 runs that had
-    completed failed)."""
-    if view.float_var("wedged_s") < float(p(view, "wedge_s_max")) or team_throttle(view) < 0.5:
+    timed out (chaos ``--replay 27:7884``). One with an obstacle in sight on its way is not
+    blind: nothing is recorded. A leader with teammates resigns instead, and records nothing:
+    a point recorded then was tried, and the resigner, leading again, went round where
+    nothing was (8 of 450 runs that had completed failed)."""
+    if view.float_var("wedged_s") < float(p(view, "wedge_s_max")):
         return {}
     start, clearance = box_centre(view), formation_clearance(view)
     way = box_path(view)[0]
@@ -236,7 +235,7 @@ def felt(view: View) -> Mapping[str, Value]:
     if norm < 1e-6:
         return {}
     dx, dy = dx / norm, dy / norm
-    front = max(offset(view, r)[0] * dx + offset(view, r)[1] * dy for r in p(view, "team"))
+    front = max(ox * dx + oy * dy for ox, oy in (offset(view, r) for r in p(view, "team")))
     return {"felt_x": start[0] + front * dx, "felt_y": start[1] + front * dy}
 
 
