@@ -35,6 +35,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from random import Random
 from typing import Any
@@ -45,7 +46,7 @@ from agent.automaton.model import View
 from agent.tasks import manipulation
 from agent.tasks.manipulation import failover, flows
 from agent.tasks.manipulation.automaton import _implicit_take, state_data
-from agent.tasks.manipulation.flows import FOLLOW, LEAD, WAIT
+from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
 from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
@@ -395,4 +396,53 @@ def test_a_leader_whose_requester_is_lost_leads_on_rather_than_offering_the_lead
                pause={3: (10.3, 17.8)})  # fmt: skip
     waits = [c for c in done.summary["role_changes"] if c[0] > 21.4 and c[3] == WAIT]
     assert done.summary["completed"], (done.summary["end_reason"], waits)
+    assert done.summary["two_leaders"] == 0
+
+
+def _answer(mode: str, view: View) -> str:
+    """The name of the edge out of `mode` that takes the view's message (engine order)."""
+    assert view.msg is not None
+    edges = [e for e in manipulation.build().edges if e.source == mode]
+    for edge in sorted(edges, key=lambda e: -e.priority):
+        if edge.receive == view.msg.name and (edge.guard is None or edge.guard(view)):
+            return edge.name
+    return "unhandled"
+
+
+def test_an_accept_of_a_settled_offer_is_declined_in_every_mode() -> None:
+    """Chaos `--team --replay 10:36`: robot 3, paused through four hand-overs, woke and
+    accepted the oldest offer in its queue; its sender had offered newer terms since, took the
+    accept for none of its own and did not answer, and robot 3 waited in Accept for good."""
+    view = _follower(1, {})
+    view.vars = {**view.vars, "term": 5, "offered": 6}
+    view.msg = Event(3, 1, 40.0, 1, "accept", 2)
+    for mode in (LEAD, FOLLOW, ACCEPT, WAIT):
+        assert _answer(mode, view).startswith("decline_late"), mode
+    view.msg = replace(view.msg, term=6)  # the offer this robot waits on: taken
+    assert _answer(WAIT, view) == "accepted"
+
+
+def test_an_offer_newer_than_the_one_accepted_is_answered_from_accept() -> None:
+    """The offer a robot in Accept waits on is settled once a newer one is made (someone led
+    since); the newer one is answered (the sender waits on it), an older one ignored."""
+    view = _follower(3, {})
+    view.vars = {**view.vars, "term": 1, "offered": 2}
+    view.msg = Event(2, 1, 40.0, 3, "offer", 8, data={"reason": "return"})
+    assert _answer(ACCEPT, view) == "take_newer_offer"
+    for term in (1, 2):
+        view.msg = replace(view.msg, term=term)
+        assert _answer(ACCEPT, view) == "stale_offer_accept"
+
+
+def test_a_robot_paused_through_hand_overs_is_declined_the_offer_it_accepts_on_waking() -> None:
+    """`--team --replay 10:36` in bench mode: paused from 8.9 s to 39.4 s, robot 3 accepts an
+    offer of term 2 on waking; declined, it follows, and takes the next offer made to it."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 3255460933422600621, robots=3))
+    done = run(scenario, RunOptions(seed=1, comm="explicit"), pause={3: (8.9, 39.4)})
+    woke = [c for c in done.summary["role_changes"] if c[0] >= 39.4 and c[1] == 3]
+    assert done.summary["completed"], woke
+    assert woke[:2] == [[39.4, 3, FOLLOW, ACCEPT], [39.7, 3, ACCEPT, FOLLOW]]
     assert done.summary["two_leaders"] == 0

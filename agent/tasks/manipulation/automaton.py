@@ -12,8 +12,11 @@ they agree.
 Lead for Wait *before* it offers term t+1 (reliably) to one robot or to all; each receiver
 answers ``accept`` or ``pass``; the leader confirms the first accept (and declines any later
 one), or returns to Lead when every receiver passed (it confirmed nobody, so it is still the
-only holder). A robot leads only on the confirm of the term it accepted. Offers are made for
-three reasons:
+only holder). A robot leads only on the confirm of the term it accepted. An accept of an
+offer since settled is declined by whoever it reaches, and a robot in Accept that hears a
+newer offer answers that one (someone led since: its own will not be confirmed), so that a
+robot back from a pause, its queue full of old offers, does not wait in Accept for good.
+Offers are made for three reasons:
 
 * ``request`` — a follower senses an obstacle on its own path outside the leader's sensing and
   requests the lead; the leader offers it to the requester, which avoids the obstacle and then
@@ -514,8 +517,32 @@ def _request(view: View) -> list[Outgoing]:
     return [Outgoing("request", leader.sender, leader.term, reliable=True)]
 
 
-def _late_accept(view: View) -> bool:
-    return _msg_term(view) == view.int_var("offered")
+def _older_accept(view: View) -> bool:
+    """In Wait, an accept of an older term than the one offered: of an offer since settled.
+
+    Lead, Follow and Accept decline every accept (no offer of theirs is pending), Wait the
+    older ones, so that the sender does not wait in Accept for a confirm that never comes
+    (`--team --replay 10:36`: a robot paused through several hand-overs accepts, on waking,
+    the oldest offer in its queue, made by a robot that has offered newer terms since)."""
+    return _msg_term(view) < view.int_var("offered")
+
+
+def _newer_than_pending(view: View) -> bool:
+    """An offer newer than the one this robot accepted: someone led since that one was made,
+    so it was taken by another (its decline may be on its way) or never will be confirmed."""
+    return _msg_term(view) > view.int_var("offered")
+
+
+def _take_newer_offer(view: View) -> bool:
+    return _newer_than_pending(view) and _eligible(view)
+
+
+def _pass_newer_offer(view: View) -> bool:
+    return _newer_than_pending(view) and not _eligible(view)
+
+
+def _settled_offer(view: View) -> bool:
+    return _msg_term(view) <= view.int_var("offered")
 
 
 def _implicit_take(view: View) -> bool:
@@ -701,6 +728,8 @@ def _wait_edges() -> list[Edge]:
              name="saw_takeover_wait"),
         Edge(WAIT, WAIT, S, priority=11, receive="request", name="request_while_waiting"),
         Edge(WAIT, WAIT, S, priority=12, guard=_stale, receive="offer", name="stale_offer_wait"),
+        Edge(WAIT, WAIT, S, priority=14, guard=_older_accept, receive="accept",
+             send=_reply("decline"), emits=("decline",), name="decline_late_wait"),
     ]  # fmt: skip
 
 
@@ -733,8 +762,14 @@ def _accept_edges() -> list[Edge]:
         Edge(ACCEPT, LEAD, X, priority=3, guard=_confirmed, receive="confirm", reset=_take_lead,
              name="confirmed"),
         Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),
-        Edge(ACCEPT, ACCEPT, S, priority=10, guard=_stale, receive="offer",
+        Edge(ACCEPT, ACCEPT, S, priority=10, guard=_settled_offer, receive="offer",
              name="stale_offer_accept"),
+        Edge(ACCEPT, ACCEPT, S, priority=9, guard=_take_newer_offer, receive="offer",
+             reset=_pending, send=_reply("accept"), emits=("accept",), name="take_newer_offer"),
+        Edge(ACCEPT, FOLLOW, X, priority=8, guard=_pass_newer_offer, receive="offer",
+             send=_reply("pass"), emits=("pass",), name="pass_newer_offer"),
+        Edge(ACCEPT, ACCEPT, S, priority=13, receive="accept",
+             send=_reply("decline"), emits=("decline",), name="decline_late_accepting"),
         Edge(ACCEPT, ACCEPT, S, priority=12, receive="grant", send=_refuse, emits=("pass",),
              name="grant_while_accepting"),
     ]  # fmt: skip
@@ -745,12 +780,12 @@ _Late = tuple[int, str]  # a late-message edge: (priority, name)
 
 def _late_messages(mode: str, *, offer: _Late, accept: _Late, late_pass: _Late) -> list[Edge]:
     """Self-transitions of `mode` that consume what reaches it late (Lead and Follow alike): an
-    offer of a term it already has, an accept of an offer since settled (declined), a pass.
+    offer of a term it already has, an accept (of an offer since settled: declined), a pass.
     The rows come in priority order, lowest first, as each mode's table declared them."""
     decline = ("decline",)
     rows = [
         Edge(mode, mode, S, priority=offer[0], guard=_stale, receive="offer", name=offer[1]),
-        Edge(mode, mode, S, priority=accept[0], guard=_late_accept, receive="accept",
+        Edge(mode, mode, S, priority=accept[0], receive="accept",
              send=_reply("decline"), emits=decline, name=accept[1]),
         Edge(mode, mode, S, priority=late_pass[0], receive="pass", name=late_pass[1]),
     ]  # fmt: skip
