@@ -428,3 +428,35 @@ def test_a_batch_can_set_manipulations_hand_over_and_its_replay_says_so(tmp_path
         rows = list(csv.DictReader(fh))
     assert sorted(r["handover"] for r in rows) == ["", "pass"]
     assert rows[0]["trace_hash"] != rows[1]["trace_hash"]
+
+
+def test_a_batch_can_draw_longer_pauses_and_its_replay_and_rows_say_so(tmp_path: Path) -> None:
+    """`rolecast chaos --pause-max 36` (team mode's reach: 6 s of wall time at rtf 6): a paused
+    robot can miss several hand-overs. Only the pause's length is scaled; at the default cap
+    the draws are those of every batch before the option, and so are the CSV's keys (an old
+    CSV, without the column, resumes)."""
+    paused = [i for i in range(60) if draw(Case(5, i, "manipulation")).plan.pause][:3]
+    for i in paused:
+        short, long = (
+            draw(Case(5, i, "manipulation")),
+            draw(Case(5, i, "manipulation", pause_max=36.0)),
+        )
+        assert short.plan.pause and long.plan.pause
+        (robot, start_s, end_s), (robot_l, start_l, end_l) = short.plan.pause, long.plan.pause
+        assert (robot, start_s) == (robot_l, start_l) and end_l - start_l > end_s - start_s
+        assert replace(long.plan, pause=short.plan.pause) == short.plan
+        assert long.limit_s >= short.limit_s  # (a kill after the pause may set both)
+    case = Case(5, paused[0], "manipulation", pause_max=36.0)
+    assert shlex.split(case.replay())[-2:] == ["--pause-max", "36"]
+    assert "--pause-max" not in Case(5, paused[0], "manipulation").replay()
+    out = tmp_path / "runs.csv"
+    run_batch(jobs_for(5, "patrol", [2], shrink=False), out, LocalPool(1))
+    with out.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        fields, rows = list(reader.fieldnames or []), list(reader)
+    assert fields[5] == "pause_max" and rows[0]["pause_max"] == ""
+    with out.open("w", newline="") as fh:  # a CSV from before the option
+        old = csv.DictWriter(fh, [f for f in fields if f != "pause_max"], extrasaction="ignore")
+        old.writeheader()
+        old.writerows(rows)
+    assert run_batch(jobs_for(5, "patrol", [2], shrink=False), out, LocalPool(1)) == []

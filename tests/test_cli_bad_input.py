@@ -38,6 +38,8 @@ OPTIONS = [
     (["robot", "--id", "1", COMM, "--rtf", "0"], "--rtf"),
     (["chaos", "--minutes", "nan"], "--minutes"),
     (["chaos", "--loss-max", "nan"], "--loss-max"),
+    (["chaos", "--pause-max", "nan"], "--pause-max"),
+    (["chaos", "--pause-max", "0.1"], "--pause-max"),
     (["replay", COMM, "--loss", "nan"], "--loss"),
     (["plot", "timeline", COMM, "--loss", "-0.1"], "--loss"),
     (["bench", "world", "--seconds", "inf"], "--seconds"),

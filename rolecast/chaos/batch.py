@@ -1,8 +1,10 @@
 """A batch of chaos runs: one CSV row per run, resumable, fanned out over the sweeps' executor.
 
-Rows already in the CSV (same seed, index, family and loss cap) are not run again, and each row is
-appended and flushed as its run ends, as `rolecast.experiments.sweep` does, so an interrupted
-batch loses only the runs in flight. A failing run is shrunk in the worker that ran it.
+Rows already in the CSV (same seed, index, family, loss cap, hand-over and pause cap; the
+default cap is written as an empty field, as in CSVs from before it) are not run again, and
+each row is appended and flushed as its run ends, as `rolecast.experiments.sweep` does, so an
+interrupted batch loses only the runs in flight. A failing run is shrunk in the worker that ran
+it.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from rolecast.chaos.shrink import Shrunk, shrink
 from rolecast.experiments.sweep import Executor, append_rows, read_rows, upgrade_header
 
 FAMILY_ORDER = tuple(FAMILIES)  # run i of a mixed batch is FAMILY_ORDER[i % 3]
-KEY_FIELDS = ("seed", "index", "family", "loss_max", "handover")
+KEY_FIELDS = ("seed", "index", "family", "loss_max", "handover", "pause_max")
 ROW_FIELDS = (
     "status",  # ok | unsafe | liveness | no-fault-fail | exempt
     "safety",  # the violated invariants, ";"-separated
@@ -62,7 +64,13 @@ class Job:
     def key(self) -> tuple[str, ...]:
         """The row's key, as it reads back from the CSV."""
         case = self.case
-        return str(case.root), str(case.index), case.family, f"{case.loss_max:g}", case.handover
+        loss_max, pause_max = f"{case.loss_max:g}", pause_field(case)
+        return str(case.root), str(case.index), case.family, loss_max, case.handover, pause_max
+
+
+def pause_field(case: Case) -> str:
+    """The case's pause cap as its CSV field: empty for the default."""
+    return "" if case.pause_max == fl.PAUSE_MAX_S else f"{case.pause_max:g}"
 
 
 def family_of(choice: str, index: int) -> str:
@@ -77,10 +85,11 @@ def jobs_for(
     loss_max: float = LOSS_MAX,
     shrink: bool = True,
     handover: str = "",
+    pause_max: float = fl.PAUSE_MAX_S,
 ) -> list[Job]:
     """The jobs of runs `indices` of root seed `root`."""
     return [
-        Job(Case(root, i, family_of(family, i), loss_max=loss_max, handover=handover), shrink)
+        Job(Case(root, i, family_of(family, i), (), None, loss_max, handover, pause_max), shrink)
         for i in indices
     ]
 
@@ -141,6 +150,7 @@ def row_of(
         "family": case.family,
         "loss_max": f"{case.loss_max:g}",
         "handover": case.handover,
+        "pause_max": pause_field(case),
         "status": verdict,
         "safety": ";".join(dict.fromkeys(v.kind for v in outcome.violations)),
         "safety_detail": outcome.violations[0].detail if outcome.violations else "",

@@ -40,7 +40,8 @@ LOSS_MAX = 0.3
 class Case:
     """Run `index` of root seed `root` in `family`, less the faults in `drop`, with `robots`
     robots if given (the shrinker's smaller team); `handover` ("confirm" | "pass") sets a
-    manipulation scenario's hand-over (empty: the generated scenario's own, the default)."""
+    manipulation scenario's hand-over (empty: the generated scenario's own, the default);
+    `pause_max` the longest pause drawn, in sim seconds."""
 
     root: int
     index: int
@@ -49,6 +50,7 @@ class Case:
     robots: int | None = None
     loss_max: float = LOSS_MAX
     handover: str = ""
+    pause_max: float = fl.PAUSE_MAX_S
 
     def seed(self, part: str) -> int:
         """The child seed of one part of the run: "scenario", "faults" or "run"."""
@@ -62,6 +64,7 @@ class Case:
         argv += ["--robots", str(self.robots)] if self.robots is not None else []
         argv += ["--loss-max", f"{self.loss_max:g}"] if self.loss_max != LOSS_MAX else []
         argv += ["--handover", self.handover] if self.handover else []
+        argv += ["--pause-max", f"{self.pause_max:g}"] if self.pause_max != fl.PAUSE_MAX_S else []
         return shlex.join(argv)
 
 
@@ -93,7 +96,7 @@ def _handed_over(gen: Generated, handover: str) -> Generated:
 def draw(case: Case) -> Drawn:
     """The case's scenario and faults (the faults drawn for the full team, then cut to it)."""
     full, gen = scenarios(case)
-    plan = fl.draw(full, case.seed("faults"), case.loss_max)
+    plan = fl.draw(full, case.seed("faults"), case.loss_max, case.pause_max)
     plan = fl.for_team(fl.drop(plan, case.drop), gen.team)
     return Drawn(gen, plan, round(plan.last_fault_s() + bound_s(gen), 2))
 

@@ -26,6 +26,7 @@ from rolecast.chaos.model import Generated, r2
 from wire.messages import Event, State
 
 KILL_FAMILIES = ("manipulation", "search")  # tasks with failover (README: Team mode, Failures)
+PAUSE_MAX_S = 6.0  # the longest pause drawn by default (`--pause-max`: team mode's reach 36 s)
 Burst = tuple[float, float, float]  # (p_good_to_bad, p_bad_to_good, loss_bad)
 
 
@@ -96,8 +97,11 @@ def _kind_loss(rng: Random, loss_max: float) -> tuple[float | None, Burst | None
     return (loss_p if lossy else None), burst
 
 
-def draw(gen: Generated, seed: int, loss_max: float = 0.3) -> FaultPlan:
-    """The fault schedule of seed for a generated scenario (its team and time scale)."""
+def draw(
+    gen: Generated, seed: int, loss_max: float = 0.3, pause_max: float = PAUSE_MAX_S
+) -> FaultPlan:
+    """The fault schedule of seed for a generated scenario (its team and time scale); a pause
+    lasts 0.3 s to `pause_max` (the draws are the same whatever it is, only scaled)."""
     rng = Random(seed)
     team = list(range(1, gen.team + 1))
     heal_s = r2(min(120.0, max(5.0, rng.uniform(0.2, 0.8) * gen.estimate_s)))
@@ -119,7 +123,7 @@ def draw(gen: Generated, seed: int, loss_max: float = 0.3) -> FaultPlan:
     kill = (rng.choice(team), r2(rng.uniform(1.0, heal_s))) if killed else None
     paused = rng.random() < 0.3
     victim = rng.choice([r for r in team if kill is None or r != kill[0]])
-    start_s, length_s = r2(rng.uniform(1.0, heal_s)), r2(rng.uniform(0.3, 6.0))
+    start_s, length_s = r2(rng.uniform(1.0, heal_s)), r2(rng.uniform(0.3, pause_max))
     return FaultPlan(
         heal_s,
         loss,

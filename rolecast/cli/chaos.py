@@ -69,6 +69,11 @@ def chaos(
     handover: str = typer.Option(
         "", help="Manipulation's hand-over in every run: confirm | pass (default: as generated)."
     ),
+    pause_max: float = typer.Option(
+        6.0,
+        callback=number("--pause-max", 0.3, 600.0, above=True),
+        help="Longest pause of a robot, sim s (team mode's reach: 36).",
+    ),
 ) -> None:
     """Fault-injection batches: safety under chaos, liveness once the faults heal."""
     if handover not in ("", *HANDOVERS):
@@ -76,18 +81,23 @@ def chaos(
     if team:
         if handover:
             fail("--handover: bench mode only, not with --team", EXIT_BAD_INPUT)
-        _team_only_checks(minutes, jobs, floor, bool(shrink), loss_max)
+        _team_only_checks(minutes, jobs, floor, bool(shrink), loss_max, pause_max)
         _team(runs, seed, family, out, as_json, strict, replay, drop, robots, rtf)
         return
     if rtf is not None:
         fail("--rtf goes with --team", EXIT_BAD_INPUT)
     names = _common_checks(family, loss_max, drop)
     if replay is not None:
-        case = (names, robots, loss_max, handover)
+        case = (names, robots, loss_max, handover, pause_max)
         _replay(replay, family, case, bool(shrink), as_json, strict)
         return
     _batch_checks(runs, minutes, jobs, bool(names) or robots is not None)
-    kw = {"loss_max": loss_max, "shrink": shrink is not False, "handover": handover}
+    kw = {
+        "loss_max": loss_max,
+        "shrink": shrink is not False,
+        "handover": handover,
+        "pause_max": pause_max,
+    }
     rows, stats = _batch(seed, family, runs, minutes, jobs, out, kw)
     if floor:
         stats["floor"] = _floor(rows, jobs, loss_max, handover)
@@ -160,7 +170,7 @@ def _batch(
     kw: dict[str, Any],
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run the batch (resuming out/runs.csv); the rows of its runs and the speed figures
-    (kw: each job's loss_max, shrink and handover)."""
+    (kw: each job's loss_max, shrink, handover and pause_max)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -222,21 +232,21 @@ def _parse_case(text: str) -> tuple[int, int]:
 def _replay(
     text: str,
     family: str,
-    given: tuple[tuple[str, ...], int | None, float, str],
+    given: tuple[tuple[str, ...], int | None, float, str, float],
     shrink: bool,
     as_json: bool,
     strict: bool,
 ) -> None:
     """Run one case again (and shrink it if asked); exit 1 if it is unsafe (given: the faults
-    to drop, the team size, the loss cap and the hand-over)."""
+    to drop, the team size, the loss cap, the hand-over and the pause cap)."""
     from rolecast.chaos import render
     from rolecast.chaos.batch import family_of, row_of, status
     from rolecast.chaos.case import Case, run_case
     from rolecast.chaos.shrink import shrink as shrink_case
 
     root, index = _parse_case(text)
-    drop, robots, loss_max, handover = given
-    case = Case(root, index, family_of(family, index), drop, robots, loss_max, handover)
+    drop, robots, loss_max, handover, pause_max = given
+    case = Case(root, index, family_of(family, index), drop, robots, loss_max, handover, pause_max)
     try:
         outcome = run_case(case)
     except ValueError as exc:
@@ -253,7 +263,7 @@ def _replay(
 
 
 def _team_only_checks(
-    minutes: float | None, jobs: int, floor: bool, shrink: bool, loss_max: float
+    minutes: float | None, jobs: int, floor: bool, shrink: bool, loss_max: float, pause_max: float
 ) -> None:
     """Exit 2 on bench-mode options given with --team."""
     given = [
@@ -264,6 +274,7 @@ def _team_only_checks(
             ("--floor", floor),
             ("--shrink", shrink),
             ("--loss-max", loss_max != 0.3),
+            ("--pause-max", pause_max != 6.0),
         )
         if on
     ]
