@@ -446,3 +446,35 @@ def test_a_robot_paused_through_hand_overs_is_declined_the_offer_it_accepts_on_w
     assert done.summary["completed"], woke
     assert woke[:2] == [[39.4, 3, FOLLOW, ACCEPT], [39.7, 3, ACCEPT, FOLLOW]]
     assert done.summary["two_leaders"] == 0
+
+
+def test_a_leader_whose_follower_is_held_out_of_its_sight_finds_the_box_stuck_and_passes() -> None:
+    """`--team --replay 11:16` in bench mode: six holonomic robots, implicit communication,
+    the leader at the box's front killed as it took the lead; the next, at the front's end,
+    drove the box until the front follower on the other end was held at an obstacle 1.03 m
+    from the leader, past its sensing. Its body rocked in its arm's give, so it never found
+    itself wedged and drove for 250 s (in team mode it resigned, but led back to the same place
+    after each backup). The box's own speed tells it is stuck; resigning, it records where the
+    follower is held, and plans round that place once it leads again."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 1998580663537379333, robots=6))
+    done = run(scenario, RunOptions(seed=1), kill={2: 3.2})
+    changes = [c for c in done.summary["role_changes"] if c[0] > 3.2 and c[3] in (LEAD, WAIT)]
+    assert done.summary["completed"], changes
+    assert done.summary["two_leaders"] == 0 and done.summary["leader_changes"] <= 4, changes
+
+
+def test_a_holonomic_team_crawling_with_a_heavy_box_does_not_resign_it_over_and_over() -> None:
+    """`--team --replay 11:24`, and fault-free in bench mode: three holonomic robots carry a
+    box that needs all three (k = 3), no obstacle; the box moves at a fifth of the leader's
+    command, its body with it, and the leader, wedged by its body's speed, resigned every 3 s
+    to the end of the run (38 leader changes)."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 1815251713172486884, robots=3))
+    done = run(scenario, RunOptions(seed=1))
+    assert done.summary["completed"], done.summary["end_reason"]
+    assert done.summary["leader_changes"] == 0

@@ -328,7 +328,7 @@ def _resigning(view: View) -> Mapping[str, Value]:
     # the failure detector) will never answer, and the leader would wait for it for good.
     answers = 1 if f.passing(view) else max(1, len(view.peers))  # passing: the heir alone
     return {
-        **_offered(view, answers), **_gave_up(view), **f.side_failed(view),
+        **_offered(view, answers), **_gave_up(view), **f.side_failed(view), **f.held(view),
         "heir": heir, "heir_for": "resign",
     }  # fmt: skip
 
@@ -614,6 +614,20 @@ def _settled(view: View) -> Effect:
     return Effect({"elect_due": False})
 
 
+def _lead_entry(view: View) -> Effect:
+    """Lead's entry: its timers restart, and its smoothed box position starts at the box."""
+    bx, by = f.box_centre(view) if view.obs is not None else (0.0, 0.0)
+    return Effect({"lead_s": 0.0, "wedged_s": 0.0, "box_fx": bx, "box_fy": by})
+
+
+def _box_fx_rate(view: View) -> float:
+    return f.box_lag_rates(view)[0]
+
+
+def _box_fy_rate(view: View) -> float:
+    return f.box_lag_rates(view)[1]
+
+
 def _restart(*names: str) -> Action:
     """An entry action that restarts the timers `names`."""
 
@@ -635,8 +649,8 @@ def build() -> Automaton:
              doc="carry the box: Lead | Follow"),
         # A leader's wedge counts from its own lead: one that resigned wedged and led again
         # (on a request) found its old count and resigned at once (`--replay 27:447`).
-        Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True,
-             on_entry=_restart("lead_s", "wedged_s"), rates={"wedged_s": f.wedge_rate},
+        Mode(LEAD, arm.lead_flow, parent=TRANSPORT, exclusive=True, on_entry=_lead_entry,
+             rates={"wedged_s": f.wedge_rate, "box_fx": _box_fx_rate, "box_fy": _box_fy_rate},
              doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, arm.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
              on_exit=_settled,
@@ -808,7 +822,7 @@ def _variables() -> list[Variable]:
         Variable("side_y", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
-        Variable("felt_x", math.inf),  # an obstacle point a blind leader felt (`flows.felt`)
+        Variable("felt_x", math.inf),  # an obstacle point the leader felt (`flows.felt`, `held`)
         Variable("felt_y", math.inf),
         Variable("reason", "goal"),
         Variable("offer_reason", ""),
@@ -824,6 +838,8 @@ def _variables() -> list[Variable]:
         timer("follow_s"),
         Variable("stall_s", 0.0, VarKind.CONTINUOUS, 0.0),
         Variable("wedged_s", 0.0, VarKind.CONTINUOUS, 0.0),
+        Variable("box_fx", 0.0, VarKind.CONTINUOUS, 0.0),  # the box, smoothed (`box_speed`)
+        Variable("box_fy", 0.0, VarKind.CONTINUOUS, 0.0),
         Variable("req_s", 1e9, VarKind.CONTINUOUS, 1.0),
         Variable("since_return_s", 1e9, VarKind.CONTINUOUS, 1.0),
     ]

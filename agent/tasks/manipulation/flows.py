@@ -80,6 +80,7 @@ DEFAULTS: Mapping[str, Any] = {
     "turn_rate_max": 0.3,  # rad/s: how fast a leader turns the formation (carry lengthwise)
 }
 EVIDENCE_DT_S = 0.25  # the most time one step adds to an evidence timer (`evidence`)
+BOX_LAG_S = 1.0  # the lag of a leader's smoothed box position (`box_speed`)
 ARM_SOFT = 0.75  # of the arm's breaking deflection: its reflex begins (`arm`)
 ARM_HARD = 0.95  # of the arm's breaking deflection: its reflex alone drives
 BODY_AHEAD_MAX = 0.2  # rad: how far a leader's body may turn ahead of the formation it turns
@@ -208,7 +209,7 @@ def formation_clearance(view: View) -> float:
 
 def planning_points(view: View) -> list[Point]:
     """The obstacle points a leader plans around: those in sight, and the one it last felt
-    (`felt`), if any."""
+    (`felt`: alone, backing up blind; `held`: a follower held out of its sight), if any."""
     points = obstacle_points(view)
     fx, fy = view.float_var("felt_x"), view.float_var("felt_y")
     return [*points, (fx, fy)] if math.isfinite(fx) else points
@@ -237,6 +238,39 @@ def felt(view: View) -> Mapping[str, Value]:
     dx, dy = dx / norm, dy / norm
     front = max(ox * dx + oy * dy for ox, oy in (offset(view, r) for r in p(view, "team")))
     return {"felt_x": start[0] + front * dx, "felt_y": start[1] + front * dy}
+
+
+def held(view: View) -> Mapping[str, Value]:
+    """A leader that resigns wedged while a holonomic follower's arm strains (past
+    ``LEAD_SLOW``), with no obstacle in its own sight, records an obstacle point just
+    ahead of that follower along the way: a robot that can move every way the box does is
+    held by something the leader cannot sense. Without it the resigner, leading again after
+    the backup, drove the box back to the same place: an implicit team of six, its leader at
+    the front killed, traded the lead every few seconds for 250 s while the front follower was
+    held at an obstacle 1.03 m from the new leader, past its sensing (chaos ``--team --replay
+    11:16``). A unicycle follower's arm strains in a turn too (it cannot slide sideways), which
+    says nothing of an obstacle: a point recorded then sent the resigner round nothing, over
+    and over (``--replay 27:33``)."""
+    if view.float_var("wedged_s") < float(p(view, "wedge_s_max")) or not view.peers:
+        return {}
+    arm_max = view.params.get("arm_max_m") or {}
+    strain = {
+        peer: math.hypot(float(st.data.get("ax", 0.0)), float(st.data.get("ay", 0.0)))
+        / float(arm_max.get(peer) or math.inf)
+        for peer, st in view.peers.items()
+        if p(view, "holonomic")[peer]
+    }
+    worst = max(strain, key=lambda peer: (strain[peer], -peer), default=-1)
+    if worst < 0 or strain[worst] < LEAD_SLOW or obstacle_points(view):
+        return {}
+    start, way = box_centre(view), box_path(view)[0]
+    dx, dy = way[0] - start[0], way[1] - start[1]
+    norm = math.hypot(dx, dy)
+    if norm < 1e-6:
+        return {}
+    ahead = float(p(view, "robot_clearance_m")) / norm
+    x, y, _ = view.peers[worst].pose
+    return {"felt_x": x + ahead * dx, "felt_y": y + ahead * dy}
 
 
 def box_path(view: View) -> list[Point]:
@@ -905,10 +939,19 @@ def cannot_turn_in_time(view: View) -> bool:
 
 def wedged(view: View) -> bool:
     """The robot drives but hardly moves (a leader pressed against something, or boxed in, or
-    held back by a follower's strained arm, `team_throttle`):
-    speeds compared, a holonomic robot's command being a world-frame (vx, vy), a unicycle's
-    a forward speed; or a unicycle turns on the spot but hardly turns (the formation holds
-    it); or its arm is strained past ``ARM_SOFT`` and it hardly moves (the box holds it back,
+    held back by a follower's strained arm, `team_throttle`): speeds compared with its
+    command, a holonomic robot's being a world-frame (vx, vy), a unicycle's a forward speed.
+
+    A holonomic leader reads the box's speed (`box_speed`), wedged under a tenth of its
+    command: its own body rocks in its arm's give, a second one way and a second back, while
+    a follower holds the box at an obstacle the leader cannot see (chaos ``--team --replay
+    11:16``: it drove so for 250 s), and a box that needs all three of its robots crawls at a
+    fifth of their command, their bodies with it, which is progress (``--team --replay 11:24``,
+    fault-free: its leader resigned every 3 s to the end). A unicycle leader is wedged by its
+    body's speed under three tenths of its command, or the box's under a tenth (the box's
+    alone, tried, turned slow pushes of unicycle teams into resignation loops: 1 of 450 runs).
+    Also wedged: a unicycle that turns on the spot but hardly turns (the formation holds it),
+    a robot whose arm is strained past ``ARM_SOFT`` and hardly moves (the box holds it back,
     and the arm's reflex, `agent.tasks.manipulation.arm`, has taken over its command)."""
     obs, u = obs_of(view), view.cmd
     if arm_strain(view) > ARM_SOFT and math.hypot(obs.vel[0], obs.vel[1]) < 0.02:
@@ -917,9 +960,35 @@ def wedged(view: View) -> bool:
         return True
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
     if v_cmd > 0.05:
-        return math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
+        box = box_speed(view)
+        if box is not None and holonomic(view):
+            return box < 0.1 * v_cmd
+        box_stands = box is not None and box < 0.1 * v_cmd
+        return box_stands or math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
     w_cmd = 0.0 if holonomic(view) else abs(u[2])
     return w_cmd > 0.2 and abs(obs.vel[2]) < 0.3 * w_cmd
+
+
+def box_speed(view: View) -> float | None:
+    """The box centre's speed over about the last ``BOX_LAG_S``: its distance from its
+    smoothed position (``box_fx``, ``box_fy``: a first-order lag, `box_lag_rates`) over the
+    lag. None while the smoothing settles (the first 3 lags of a lead, as Lead's entry starts
+    it at the box) or while the formation turns about the box (carrying lengthwise)."""
+    if view.float_var("lead_s") < 3.0 * BOX_LAG_S:
+        return None
+    turn = formation_rate(view)
+    if turn is not None and abs(turn) > 0.05:
+        return None
+    bx, by = box_centre(view)
+    return math.hypot(bx - view.float_var("box_fx"), by - view.float_var("box_fy")) / BOX_LAG_S
+
+
+def box_lag_rates(view: View) -> tuple[float, float]:
+    """The rates of the smoothed box position: towards the box, at 1 / ``BOX_LAG_S``."""
+    if view.obs is None:
+        return 0.0, 0.0
+    bx, by = box_centre(view)
+    return (bx - view.float_var("box_fx")) / BOX_LAG_S, (by - view.float_var("box_fy")) / BOX_LAG_S
 
 
 def evidence(view: View) -> float:
