@@ -60,6 +60,7 @@ from agent.automaton.model import (
     Edge,
     EdgeKind,
     Effect,
+    Guard,
     Mode,
     Outgoing,
     Send,
@@ -426,12 +427,13 @@ def _eligible(view: View) -> bool:
     return f.best_placed_for_backup(view, view.msg.sender, hx, hy, alive) == view.robot
 
 
-def _accept_offer(view: View) -> bool:
-    return _newer_offer(view) and _eligible(view)
+def _answer(newer: Guard, eligible: bool) -> Guard:
+    """The guard of an answer to an offer that `newer` admits: accept (`eligible`) or pass."""
 
+    def guard(view: View) -> bool:
+        return newer(view) and _eligible(view) == eligible
 
-def _pass_offer(view: View) -> bool:
-    return _newer_offer(view) and not _eligible(view)
+    return guard
 
 
 def _stale(view: View) -> bool:
@@ -531,14 +533,6 @@ def _newer_than_pending(view: View) -> bool:
     """An offer newer than the one this robot accepted: someone led since that one was made,
     so it was taken by another (its decline may be on its way) or never will be confirmed."""
     return _msg_term(view) > view.int_var("offered")
-
-
-def _take_newer_offer(view: View) -> bool:
-    return _newer_than_pending(view) and _eligible(view)
-
-
-def _pass_newer_offer(view: View) -> bool:
-    return _newer_than_pending(view) and not _eligible(view)
 
 
 def _settled_offer(view: View) -> bool:
@@ -749,16 +743,16 @@ def _wait_edges() -> list[Edge]:
 
 def _follow_edges() -> list[Edge]:
     return [
-        Edge(FOLLOW, ACCEPT, X, priority=3, guard=_accept_offer, receive="offer", reset=_pending,
-             send=_reply("accept"), emits=("accept",), name="take_offer"),
+        Edge(FOLLOW, ACCEPT, X, priority=3, guard=_answer(_newer_offer, True), receive="offer",
+             reset=_pending, send=_reply("accept"), emits=("accept",), name="take_offer"),
         Edge(FOLLOW, LEAD, X, priority=2, guard=_implicit_take, reset=_implicit_took,
              name="implicit_take"),
         Edge(FOLLOW, FOLLOW, S, priority=0, guard=_sees_takeover, reset=_saw_takeover,
              name="saw_takeover"),
         Edge(FOLLOW, FOLLOW, S, priority=1, guard=_want_request, reset=_requested,
              send=_request, emits=("request",), name="request_lead"),
-        Edge(FOLLOW, FOLLOW, S, priority=10, guard=_pass_offer, receive="offer",
-             send=_reply("pass"), emits=("pass",), name="pass_offer"),
+        Edge(FOLLOW, FOLLOW, S, priority=10, guard=_answer(_newer_offer, False),
+             receive="offer", send=_reply("pass"), emits=("pass",), name="pass_offer"),
         *_late_messages(FOLLOW, offer=(11, "stale_offer"), accept=(12, "decline_late_follow"),
                         late_pass=(13, "late_pass")),
         Edge(FOLLOW, FOLLOW, S, priority=14, receive="request", name="request_to_follower"),
@@ -778,10 +772,11 @@ def _accept_edges() -> list[Edge]:
         Edge(ACCEPT, FOLLOW, X, priority=2, guard=_confirmed, receive="decline", name="declined"),
         Edge(ACCEPT, ACCEPT, S, priority=10, guard=_settled_offer, receive="offer",
              name="stale_offer_accept"),
-        Edge(ACCEPT, ACCEPT, S, priority=9, guard=_take_newer_offer, receive="offer",
-             reset=_pending, send=_reply("accept"), emits=("accept",), name="take_newer_offer"),
-        Edge(ACCEPT, FOLLOW, X, priority=8, guard=_pass_newer_offer, receive="offer",
-             send=_reply("pass"), emits=("pass",), name="pass_newer_offer"),
+        Edge(ACCEPT, ACCEPT, S, priority=9, guard=_answer(_newer_than_pending, True),
+             receive="offer", reset=_pending, send=_reply("accept"), emits=("accept",),
+             name="take_newer_offer"),
+        Edge(ACCEPT, FOLLOW, X, priority=8, guard=_answer(_newer_than_pending, False),
+             receive="offer", send=_reply("pass"), emits=("pass",), name="pass_newer_offer"),
         Edge(ACCEPT, ACCEPT, S, priority=13, receive="accept",
              send=_reply("decline"), emits=("decline",), name="decline_late_accepting"),
         Edge(ACCEPT, ACCEPT, S, priority=12, receive="grant", send=_refuse, emits=("pass",),
