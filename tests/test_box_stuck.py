@@ -48,7 +48,7 @@ def _leader(
     view.vars = {
         "lead_s": lead_s, "wedged_s": wedged_s, "box_fx": smoothed[0], "box_fy": smoothed[1],
         "side": 0.0, "side_x": math.inf, "side_y": math.inf,
-        "felt_x": math.inf, "felt_y": math.inf,
+        "felt": (),
     }  # fmt: skip
     arm = {"ax": follower_arm[0], "ay": follower_arm[1]}
     view.peers = {2: State(2, 1, 20.0, flows.FOLLOW, 1, pose=(BOX[0] - 0.5, BOX[1], 0.0), data=arm)}
@@ -86,7 +86,8 @@ def test_the_box_speed_is_not_read_while_its_smoothing_settles() -> None:
 def test_a_leader_resigning_wedged_records_where_a_holonomic_follower_is_held() -> None:
     held = _leader(wedged_s=3.0, follower_arm=(0.05, 0.0))  # 0.62 of its limit
     point = flows.held(held)
-    assert point["felt_y"] == BOX[1] and point["felt_x"] > BOX[0] - 0.5  # ahead of it
+    felt_x, felt_y = point["felt"]
+    assert felt_y == BOX[1] and felt_x > BOX[0] - 0.5  # ahead of it
     assert flows.held(_leader(wedged_s=3.0, follower_arm=(0.02, 0.0))) == {}  # not strained
     assert flows.held(_leader(wedged_s=1.0, follower_arm=(0.05, 0.0))) == {}  # not wedged
     # A unicycle follower's arm strains in turns: no evidence of an obstacle.

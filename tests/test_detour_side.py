@@ -45,7 +45,7 @@ def _leader(
                            obstacles=(seen,))  # fmt: skip
     view.vars = {
         "side": side, "side_x": obstacle[0], "side_y": obstacle[1],
-        "felt_x": math.inf, "felt_y": math.inf,  # nothing felt (`flows.felt`)
+        "felt": (),  # nothing felt (`flows.felt`)
     }  # fmt: skip
     return view
 

@@ -478,3 +478,17 @@ def test_a_holonomic_team_crawling_with_a_heavy_box_does_not_resign_it_over_and_
     done = run(scenario, RunOptions(seed=1))
     assert done.summary["completed"], done.summary["end_reason"]
     assert done.summary["leader_changes"] == 0
+
+
+def test_a_lone_robot_pushing_blind_remembers_every_side_it_felt_the_obstacle_on() -> None:
+    """`--team --replay 12:70` in bench mode: two unicycles, implicit communication, the one at
+    the box's front killed at 6.6 s. The survivor, pushing from behind, cannot see the obstacle
+    its box meets; it felt it on one side, went round, felt it on the other, forgot the first
+    and went back, for 220 s. It now plans round the last points it felt."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 2542595896818295802, robots=2))
+    done = run(scenario, RunOptions(seed=1), kill={1: 6.6})
+    assert done.summary["completed"], done.summary["end_reason"]
+    assert done.summary["two_leaders"] == 0

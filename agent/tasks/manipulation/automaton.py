@@ -817,8 +817,7 @@ def _variables() -> list[Variable]:
         Variable("side_y", math.inf),
         Variable("avoid_x", math.inf),
         Variable("avoid_y", math.inf),
-        Variable("felt_x", math.inf),  # an obstacle point the leader felt (`flows.felt`, `held`)
-        Variable("felt_y", math.inf),
+        Variable("felt", ()),  # obstacle points the leader felt, x, y, ... (`flows.felt`, `held`)
         Variable("reason", "goal"),
         Variable("offer_reason", ""),
         Variable("resigned", False),

@@ -207,12 +207,23 @@ def formation_clearance(view: View) -> float:
     return reach + float(p(view, "robot_clearance_m"))
 
 
+FELT_MAX = 4  # the obstacle points a leader remembers having felt (`felt`, `held`)
+
+
 def planning_points(view: View) -> list[Point]:
-    """The obstacle points a leader plans around: those in sight, and the one it last felt
-    (`felt`: alone, backing up blind; `held`: a follower held out of its sight), if any."""
-    points = obstacle_points(view)
-    fx, fy = view.float_var("felt_x"), view.float_var("felt_y")
-    return [*points, (fx, fy)] if math.isfinite(fx) else points
+    """The obstacle points a leader plans around: those in sight, and the last ``FELT_MAX``
+    it felt (`felt`: alone, backing up blind; `held`: a follower held out of its sight)."""
+    flat = view.tuple_var("felt")
+    return [*obstacle_points(view), *zip(flat[0::2], flat[1::2], strict=True)]
+
+
+def _remember(view: View, x: float, y: float) -> Mapping[str, Value]:
+    """Add an obstacle point felt to those remembered, forgetting the oldest past FELT_MAX.
+
+    One point only, replaced at each backup, was not enough: a lone robot pushing from behind
+    felt the hidden obstacle on one side of its box, went round it, felt it on the other side,
+    forgot the first and went back, for 220 s (chaos ``--team --replay 12:70``)."""
+    return {"felt": (*view.tuple_var("felt"), x, y)[-2 * FELT_MAX :]}
 
 
 def felt(view: View) -> Mapping[str, Value]:
@@ -237,7 +248,7 @@ def felt(view: View) -> Mapping[str, Value]:
         return {}
     dx, dy = dx / norm, dy / norm
     front = max(ox * dx + oy * dy for ox, oy in (offset(view, r) for r in p(view, "team")))
-    return {"felt_x": start[0] + front * dx, "felt_y": start[1] + front * dy}
+    return _remember(view, start[0] + front * dx, start[1] + front * dy)
 
 
 def held(view: View) -> Mapping[str, Value]:
@@ -258,7 +269,7 @@ def held(view: View) -> Mapping[str, Value]:
         peer: math.hypot(float(st.data.get("ax", 0.0)), float(st.data.get("ay", 0.0)))
         / float(arm_max.get(peer) or math.inf)
         for peer, st in view.peers.items()
-        if p(view, "holonomic")[peer]
+        if p(view, "holonomic").get(peer, False)
     }
     worst = max(strain, key=lambda peer: (strain[peer], -peer), default=-1)
     if worst < 0 or strain[worst] < LEAD_SLOW or obstacle_points(view):
@@ -270,7 +281,7 @@ def held(view: View) -> Mapping[str, Value]:
         return {}
     ahead = float(p(view, "robot_clearance_m")) / norm
     x, y, _ = view.peers[worst].pose
-    return {"felt_x": x + ahead * dx, "felt_y": y + ahead * dy}
+    return _remember(view, x + ahead * dx, y + ahead * dy)
 
 
 def box_path(view: View) -> list[Point]:
