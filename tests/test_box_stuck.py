@@ -96,3 +96,9 @@ def test_a_leader_resigning_wedged_records_where_a_holonomic_follower_is_held() 
     # An obstacle in the leader's own sight: the wedge may be its, nothing is recorded.
     seen = _leader(wedged_s=3.0, follower_arm=(0.05, 0.0), obstacle=(5.5, 3.1))
     assert flows.held(seen) == {}
+
+
+def test_a_follower_state_with_a_malformed_arm_counts_as_no_strain() -> None:
+    view = _leader(wedged_s=3.0)
+    view.peers = {2: State(2, 1, 20.0, flows.FOLLOW, 1, data={"ax": "x", "ay": 0.0})}
+    assert flows.peer_strain(view, 2) == 0.0 and flows.held(view) == {}

@@ -264,13 +264,8 @@ def held(view: View) -> Mapping[str, Value]:
     and over (``--replay 27:33``)."""
     if view.float_var("wedged_s") < float(p(view, "wedge_s_max")) or not view.peers:
         return {}
-    arm_max = view.params.get("arm_max_m") or {}
-    strain = {
-        peer: math.hypot(float(st.data.get("ax", 0.0)), float(st.data.get("ay", 0.0)))
-        / float(arm_max.get(peer) or math.inf)
-        for peer, st in view.peers.items()
-        if p(view, "holonomic").get(peer, False)
-    }
+    holonomic_peers = (peer for peer in view.peers if p(view, "holonomic").get(peer, False))
+    strain = {peer: peer_strain(view, peer) for peer in holonomic_peers}
     worst = max(strain, key=lambda peer: (strain[peer], -peer), default=-1)
     if worst < 0 or strain[worst] < LEAD_SLOW or obstacle_points(view):
         return {}
@@ -410,15 +405,16 @@ def lateral_gain(view: View) -> float:
 
 def team_strain(view: View) -> float:
     """The largest arm strain among the peers, by their latest states (``ax``, ``ay``)."""
-    arm_max = view.params.get("arm_max_m")
-    if arm_max is None:
-        return 0.0
-    worst = 0.0
-    for peer, st in view.peers.items():
-        ax, ay, limit = st.data.get("ax"), st.data.get("ay"), arm_max.get(peer)
-        if isinstance(ax, float) and isinstance(ay, float) and limit:
-            worst = max(worst, math.hypot(ax, ay) / float(limit))
-    return worst
+    return max((peer_strain(view, peer) for peer in view.peers), default=0.0)
+
+
+def peer_strain(view: View, peer: int) -> float:
+    """A peer's arm strain by its latest state (0 without a well-formed ``ax``, ``ay``)."""
+    arm_max, st = view.params.get("arm_max_m") or {}, view.peers[peer]
+    ax, ay, limit = st.data.get("ax"), st.data.get("ay"), arm_max.get(peer)
+    if isinstance(ax, float) and isinstance(ay, float) and limit:
+        return math.hypot(ax, ay) / float(limit)
+    return 0.0
 
 
 def team_throttle(view: View) -> float:
