@@ -233,22 +233,30 @@ def felt(view: View) -> Mapping[str, Value]:
     centre plus the formation's reach ahead along the way's first leg. Without it the robot
     backed up and drove straight into what it could not see again, every 9 s, until the run
     timed out (chaos ``--replay 27:7884``). One with an obstacle in sight on its way is not
-    blind: nothing is recorded. A leader with teammates resigns instead, and records nothing:
-    a point recorded then was tried, and the resigner, leading again, went round where
-    nothing was (8 of 450 runs that had completed failed)."""
+    blind: nothing is recorded. A leader with teammates resigns instead, and records nothing
+    here: a point at its formation's front was tried, and the resigner, leading again, went
+    round where nothing was (8 of 450 runs that had completed failed); `held` records the one
+    case a resigner can tell."""
     if view.float_var("wedged_s") < float(p(view, "wedge_s_max")):
         return {}
-    start, clearance = box_centre(view), formation_clearance(view)
-    way = box_path(view)[0]
-    if blocking(start, way, obstacle_points(view), clearance) >= 0:
+    ahead = _way_ahead(view)
+    if ahead is None:
         return {}
-    dx, dy = way[0] - start[0], way[1] - start[1]
-    norm = math.hypot(dx, dy)
-    if norm < 1e-6:
+    start, way, (dx, dy) = ahead
+    if blocking(start, way, obstacle_points(view), formation_clearance(view)) >= 0:
         return {}
-    dx, dy = dx / norm, dy / norm
     front = max(ox * dx + oy * dy for ox, oy in (offset(view, r) for r in p(view, "team")))
     return _remember(view, start[0] + front * dx, start[1] + front * dy)
+
+
+def _way_ahead(view: View) -> tuple[Point, Point, Point] | None:
+    """The box centre, the first waypoint of its plan and the unit direction to it (None when
+    the box is at that waypoint)."""
+    start = box_centre(view)
+    way = box_path(view)[0]
+    dx, dy = way[0] - start[0], way[1] - start[1]
+    norm = math.hypot(dx, dy)
+    return None if norm < 1e-6 else (start, way, (dx / norm, dy / norm))
 
 
 def held(view: View) -> Mapping[str, Value]:
@@ -269,14 +277,12 @@ def held(view: View) -> Mapping[str, Value]:
     worst = max(strain, key=lambda peer: (strain[peer], -peer), default=-1)
     if worst < 0 or strain[worst] < LEAD_SLOW or obstacle_points(view):
         return {}
-    start, way = box_centre(view), box_path(view)[0]
-    dx, dy = way[0] - start[0], way[1] - start[1]
-    norm = math.hypot(dx, dy)
-    if norm < 1e-6:
+    ahead = _way_ahead(view)
+    if ahead is None:
         return {}
-    ahead = float(p(view, "robot_clearance_m")) / norm
+    (ux, uy), clearance = ahead[2], float(p(view, "robot_clearance_m"))
     x, y, _ = view.peers[worst].pose
-    return _remember(view, x + ahead * dx, y + ahead * dy)
+    return _remember(view, x + clearance * ux, y + clearance * uy)
 
 
 def box_path(view: View) -> list[Point]:
@@ -968,9 +974,9 @@ def wedged(view: View) -> bool:
     v_cmd = math.hypot(u[0], u[1]) if holonomic(view) else abs(u[0])
     if v_cmd > 0.05:
         box = box_speed(view)
-        if box is not None and holonomic(view):
-            return box < 0.1 * v_cmd
         box_stands = box is not None and box < 0.1 * v_cmd
+        if box is not None and holonomic(view):
+            return box_stands
         return box_stands or math.hypot(obs.vel[0], obs.vel[1]) < 0.3 * v_cmd
     w_cmd = 0.0 if holonomic(view) else abs(u[2])
     return w_cmd > 0.2 and abs(obs.vel[2]) < 0.3 * w_cmd
