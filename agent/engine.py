@@ -13,7 +13,9 @@ Theory of operation
    wants it is not lost (one that an edge barred by the lease receives waits for the bar to
    lift instead);
 3. *self-transitions that receive*: each mailbox event is offered to the self-transitions of
-   the active modes that receive its name (outer modes first, then by priority);
+   the active modes that receive its name (outer modes first, then by priority) — unless the
+   robot holds an exclusive mode whose lease has lapsed (see below): then the mail waits for
+   the mode the lapse leads to;
 4. *one discrete transition*: the enabled edge of highest priority, outer modes before inner;
    exit actions run inner to outer, then the reset and the edge's sends, then entry actions
    outer to inner;
@@ -383,10 +385,13 @@ class RoleEngine:
         fresh: list[Event] = []  # events received this step, in order, after the mailbox's
         if inbox or self._mailbox or self.reliable.pending_count():
             self._receive(now_s, inbox, step, fresh)
-        if self._mailbox or fresh:
-            self._receive_self(now_s, fresh, step)
         if self.lease_s is not None and self._exclusive:  # nothing to hold without them
             self._check_lease(now_s, previous_s)
+        if self._mailbox or fresh:
+            if self._holds_lapsed():  # it steps down before it acts: the mail waits
+                self._mailbox.extend(_Mail(event, now_s) for event in fresh)
+            else:
+                self._receive_self(now_s, fresh, step)
         pending = self.reliable.pending_count()
         if pending or view.awaiting:
             view.awaiting = self.reliable.pending_names() if pending else frozenset()
@@ -541,6 +546,18 @@ class RoleEngine:
                 self._lapsed_s = min(now_s, max(previous_s, until_s))
             self._barred = self._enters_exclusive
         self._view.lapsed_s = self._lapsed_s
+
+    def _holds_lapsed(self) -> bool:
+        """This robot is in an exclusive mode whose lease has lapsed: its next edge leaves it.
+
+        No self-transition of that mode takes what it received meanwhile; the mail waits for
+        the mode the lapse leads to. Taken in the mode it no longer holds, a teammate's loss
+        was spent there (team chaos ``--replay 13:92``: a leader paused past its lease woke to
+        the news that the next leader had died; Lead took the loss, the lapse then left it
+        Follow with no election due, and nobody led again)."""
+        if self._view.lease_valid or self.lease_s is None:
+            return False
+        return any(m in self._exclusive for m in self._chain)
 
     def _disputed(self) -> bool:
         """A peer this robot hears still heard, within a heartbeat deadline of its latest

@@ -157,3 +157,23 @@ def test_an_event_whose_edge_the_lease_bars_waits_for_the_bar_to_lift() -> None:
     assert kinds == ["unhandled"] and e.counters["unhandled"] == 1  # "other" only
     out = e.step(0.8, None, [State(2, 1, 0.8, "Follow", heard=((1, 0.7),))])  # the cut heals
     assert e.mode == "Scout" and [t.reason for t in out.transitions] == ["confirmed"]
+
+
+def test_a_holder_whose_lease_lapsed_takes_no_mail_before_it_steps_down() -> None:
+    """A leader paused past its lease woke to the news that the next leader had died (team
+    chaos `--replay 13:92`): Lead's own edge took the loss, the lapse then left it in Follow
+    with no election due, and nobody led again. The mail now waits for the mode the lapse
+    leads to, and is taken there."""
+    modes = [Mode("Lead", exclusive=True), Mode("Follow"), Mode("Elect", terminal=True)]
+    edges = [
+        Edge("Lead", "Follow", R, priority=9, guard=lease_lapsed, name="lapsed"),
+        Edge("Lead", "Lead", EdgeKind.SELF, priority=1, receive="peer_lost", name="kept"),
+        Edge("Follow", "Elect", R, priority=1, receive="peer_lost", name="elect"),
+    ]
+    e = RoleEngine(Automaton("woke", modes, edges), 1, (1, 2), initial="Lead", lease_s=LEASE_S)
+    e.step(0.0, None, [confirm(2, 1, 0.0, 0.0)])
+    e.inject(Event(2, 1, 0.0, 1, "peer_lost"))  # learnt on waking, before its first step
+    out = e.step(30.0, None, [])
+    assert [(t.t_s, t.reason) for t in out.transitions] == [(0.5, "lapsed")]
+    out = e.step(30.1, None, [])
+    assert e.mode == "Elect" and [t.reason for t in out.transitions] == ["elect"]

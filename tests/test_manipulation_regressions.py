@@ -492,3 +492,19 @@ def test_a_lone_robot_pushing_blind_remembers_every_side_it_felt_the_obstacle_on
     done = run(scenario, RunOptions(seed=1), kill={1: 6.6})
     assert done.summary["completed"], done.summary["end_reason"]
     assert done.summary["two_leaders"] == 0
+
+
+def test_a_leader_paused_past_its_lease_takes_the_lead_left_by_a_robot_killed_meanwhile() -> None:
+    """`--team --replay 13:92` in bench mode: three holonomic robots; the leader, robot 1, is
+    paused from 2.95 s to 31.9 s; robot 2, leading since, is killed at 15.7 s, and robot 3
+    alone may not lead (no majority). Robot 1 woke in Lead to the loss of robot 2, took it in
+    Lead, stepped down as its lease had lapsed, and nobody led again: its loss was spent, and
+    robot 3's election waited on robot 1, the lower id."""
+    from rolecast.chaos.generate import generate, scenario_of
+    from rolecast.sim.world_run import run
+
+    scenario = scenario_of(generate("manipulation", 4134488447089079308, robots=3))
+    done = run(scenario, RunOptions(seed=1), pause={1: (2.95, 31.9)}, kill={2: 15.7})
+    woke = [c for c in done.summary["role_changes"] if c[0] >= 31.9]
+    assert done.summary["completed"], done.summary["end_reason"]
+    assert woke[:1] == [[32.1, 1, FOLLOW, LEAD]] and done.summary["two_leaders"] == 0

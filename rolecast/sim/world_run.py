@@ -28,8 +28,9 @@ detector would: once it has been paused for the heartbeat deadline that team mod
 run (`agent.liveness.heartbeat_deadline_s` of its state period, or the robot shell's heartbeat
 period for a task that broadcasts no states, at the run's ``state_loss_p``), every running robot
 gets ``peer_lost`` and forgets it; when it resumes they hear it again and take its broadcasts
-afresh, as team mode's detector takes it back. A robot that resumes learns, at its next step,
-of the robots lost meanwhile (killed, or paused past the deadline and not yet back). The
+afresh, as team mode's detector takes it back. A robot that resumes learns of the robots
+lost meanwhile (killed, or paused past the deadline and not yet back) in the step it resumes
+with, as team mode's detector tells a woken robot before its first step. The
 binding's hooks see a paused robot's engine as it stands; ``paused`` in the summary lists
 ``[robot, start_s, end_s, detected]``. A robot may not be both killed and paused.
 
@@ -284,7 +285,6 @@ class _Pauses:
         self.detected: set[int] = set()  # paused past the deadline: lost to the team
         self.ever_detected: set[int] = set()
         self.known: dict[int, set[int]] = {}  # a paused robot: the losses it knew of
-        self.tell: dict[int, list[int]] = {}  # resumed last tick: losses to learn of now
         self.grasp: dict[int, int] = {}  # each robot's latest grasp command
 
     def _lost_now(self) -> set[int]:
@@ -293,15 +293,10 @@ class _Pauses:
 
     def due(self, now_s: float, bench: Bench) -> dict[int, Command]:
         """Pause, detect and resume what is due by now; the paused bodies' commands."""
-        for robot, lost in self.tell.items():
-            if robot in bench.engines:
-                dead = set(self.kills.dead) if self.kills is not None else set()
-                _lose(bench.engines[robot], lost, now_s, "paused", dead)
-        self.tell = {}
         last: dict[int, Command] = {}
         for robot, (start_s, end_s) in self.windows.items():
             if robot in self.paused and now_s >= end_s:
-                self._resume(robot, bench)
+                self._resume(robot, bench, now_s)
             elif robot in bench.engines and start_s <= now_s < end_s:
                 self.paused[robot] = bench.engines.pop(robot)
                 self.since[robot] = now_s
@@ -316,12 +311,14 @@ class _Pauses:
                     _lose(peer, [robot], now_s, "heartbeat", set())
         return last
 
-    def _resume(self, robot: int, bench: Bench) -> None:
-        bench.engines = dict(sorted({**bench.engines, robot: self.paused.pop(robot)}.items()))
+    def _resume(self, robot: int, bench: Bench, now_s: float | None = None) -> None:
+        engine = self.paused.pop(robot)
+        bench.engines = dict(sorted({**bench.engines, robot: engine}.items()))
         self.detected.discard(robot)
         missed = sorted(self._lost_now() - self.known.pop(robot))
-        if missed:
-            self.tell[robot] = missed
+        if missed and now_s is not None:  # as team mode's detector tells it on waking
+            dead = set(self.kills.dead) if self.kills is not None else set()
+            _lose(engine, missed, now_s, "paused", dead)
 
     def commanded(self, commands: Mapping[int, Command]) -> None:
         """Note each robot's grasp, so that a paused body keeps holding what it held."""
