@@ -324,12 +324,39 @@ def _leg(view: View, wp: int) -> tuple[Point, Point, float]:
     return (ax, ay), ((bx - ax) / length, (by - ay) / length), length
 
 
+def _on_loop(view: View, x: float, y: float, wp: int) -> tuple[int, float]:
+    """Where a robot heading for waypoint wp is on the loop: the leg (by the waypoint it ends
+    at) and how far along it. The leg to wp if it is about as near as the nearest leg, else
+    the nearest: a robot that took the role far from the leg to wp (it stopped where it was
+    while it was paused) goes round the loop to it, not across what the loop goes round (team
+    chaos ``--replay 13:51``: a new scout on the loop's far side headed straight for its
+    waypoint and stood pressed against the block inside the loop for good)."""
+    legs = []
+    for back in range(len(view.params["waypoints_m"])):
+        (ax, ay), (ux, uy), length = _leg(view, wp - back)
+        s = min(length, max(0.0, (x - ax) * ux + (y - ay) * uy))
+        legs.append((math.hypot(ax + s * ux - x, ay + s * uy - y), wp - back, s))
+    nearest = min(d for d, _, _ in legs)
+    return next((k, s) for d, k, s in legs if d <= nearest + _p(view, "reach_m"))
+
+
+def _ahead(view: View, k: int, s: float, wp: int, gap: float) -> Point:
+    """The point gap along the loop from s on leg k, going no further than waypoint wp."""
+    while True:
+        (ax, ay), (ux, uy), length = _leg(view, k)
+        if s + gap <= length or k == wp:
+            t = min(length, s + gap)
+            return ax + t * ux, ay + t * uy
+        gap, k, s = gap - (length - s), k + 1, 0.0
+
+
 def scout_flow(view: View) -> Actuation:
-    """Along the leg to the next waypoint, aiming a little ahead of the nearest point on it."""
-    (ax, ay), (ux, uy), length = _leg(view, view.int_var("wp"))
+    """Along the loop to the next waypoint, aiming a little ahead of the nearest point on it."""
+    wp = view.int_var("wp")
     x, y, _ = view.obs.pose
-    s = min(length, max(0.0, (x - ax) * ux + (y - ay) * uy + _p(view, "gap_m")))
-    return _go(view, (ax + s * ux, ay + s * uy), (0.0, 0.0), _p(view, "speed_mps"))
+    k, s = _on_loop(view, x, y, wp)
+    target = _ahead(view, k, s, wp, _p(view, "gap_m"))
+    return _go(view, target, (0.0, 0.0), _p(view, "speed_mps"))
 
 
 def escort_flow(view: View) -> Actuation:
@@ -337,7 +364,8 @@ def escort_flow(view: View) -> Actuation:
     h = holder(view)
     if h is None:
         return Actuation()
-    _, (ux, uy), _ = _leg(view, int(h.data["wp"]))
+    wp = int(h.data["wp"])
+    _, (ux, uy), _ = _leg(view, _on_loop(view, h.pose[0], h.pose[1], wp)[0])
     others = [r for r in view.params["team"] if r != h.sender]
     side, gap = others.index(view.robot) - (len(others) - 1) / 2, _p(view, "gap_m")
     back = gap * (1.0 + 0.5 * abs(side))
