@@ -83,10 +83,17 @@ def follow_unicycle(
     u1 = v_l cos(theta_l - theta) + f(x_a), u2 = (v_l / D) sin(theta_l - theta) + g(x_a), with
     f, g proportional to the arm's deflection ahead and to the left, so the follower moves to
     relax its arm and odometry errors do not accumulate.
+
+    One departure: the heading term turns the follower towards the leader's heading whichever
+    way the leader drives (|v_l| for v_l). Read as written, eq. 8 is the kinematics of a
+    passive rear wheel, which in reverse turns away from the leader's heading: a leader that
+    backs the formation up after a resignation jackknifed the followers ahead of it, the
+    formation jammed when it drove on, and the leader resigned at the same place again and
+    again (chaos ``--replay 27:285``, four unicycles, timed out without any fault; 27:768).
     """
     err = wrap(leader_theta - pose[2])
     u1 = leader_v * math.cos(err) + k_f * arm[0]
-    u2 = (leader_v / max(distance_m, 1e-6)) * math.sin(err) + k_g * arm[1]
+    u2 = (abs(leader_v) / max(distance_m, 1e-6)) * math.sin(err) + k_g * arm[1]
     return u1, 0.0, u2
 
 
