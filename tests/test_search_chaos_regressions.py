@@ -211,3 +211,16 @@ def test_a_carrier_lost_at_the_tick_of_the_delivery_leaves_the_object_delivered(
     (done,) = [t for t in trace if t.robot == 3 and t.reason == "delivered" and t.t_s < 20.0]
     assert done.t_s == delivered[2]
     assert not [r for t_s, r, (_, obj, _) in _log(wr).roles if obj == 2 and t_s > done.t_s]
+
+
+def test_a_leader_whose_carrier_was_lost_just_before_the_delivery_sees_it_delivered() -> None:
+    """33:9028: robots 1 and 2 carry object 1 (k = 2); robot 2 is killed at 16.64 s and robot
+    1 goes back to AttachLead at 16.8 s, two ticks before the box, still sliding, reaches the
+    goal (17.0 s). AttachLead had no way out for an object delivered, and at 31.0 s robot 1
+    hired robot 3 for it. A leader in AttachLead now leaves it when its object is delivered."""
+    wr, _ = _replay(33, 9028)
+    assert _unsafe(wr) == [] and wr.summary["completed"]
+    delivered = {j: t_s for t_s, j in _log(wr).deliveries}
+    (done,) = [t for t in wr.bench.trace.transitions if t.reason == "lead_delivered"]
+    assert (done.robot, done.t_s) == (1, delivered[1])
+    assert not [r for t_s, r, (_, obj, _) in _log(wr).roles if obj == 1 and t_s > done.t_s]

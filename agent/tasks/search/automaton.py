@@ -218,6 +218,7 @@ from agent.tasks.search.teamwork import (
     hire_due,
     hold_ok,
     join_here,
+    lead_delivered,
     lead_granted,
     lead_here,
     lead_local,
@@ -374,6 +375,7 @@ FROM_CLAIM: tuple[Row, ...] = (
 
 FROM_LEAD: tuple[Row, ...] = (
    # target     k  prio guard         receive      reset            send          name
+    (EXPLORE,   A, 13,  lead_delivered, None,      free,            None,         "lead_delivered"),
     (LEAD,      S, 7,   member_lost,  None,        drop_lost,       None,         "member_lost"),
     (TRANSPORT, A, 6,   team_ready,   None,        start_transport, SEND_GO,      "carry"),
     (APPROACH,  R, 5,   recruit_ok,   "recruit",   leave_lead,      send_unclaim, "lead_recruited"),

@@ -456,6 +456,18 @@ def delivered(view: View) -> bool:
     return o.delivered if o is not None else at_goal(view)
 
 
+def lead_delivered(view: View) -> bool:
+    """A leader back in AttachLead sees its object delivered: the object it had carried slid
+    into the goal after its carrier was lost (seen delivered, the world retires it at this
+    tick; or vanished by the goal after a go). Without it the leader went on hiring for the
+    object that was gone, and a robot took it 14 s after its delivery (chaos ``--replay
+    33:9028 --family search``: the carrier killed 0.4 s before the box reached the goal)."""
+    o = seen(view, view.int_var("obj"))
+    if o is not None:
+        return o.delivered
+    return view.int_var("go_term") >= 1 and at_goal(view)
+
+
 def free(view: View) -> Assign:
     """Transport → Explore: hold nothing, count nobody."""
     return {
