@@ -528,7 +528,7 @@ class RoleEngine:
         """When this robot's exclusive mode ends if it is never stepped again: its lease's end,
         not before its latest step, as its next step would stamp the lapse (inf if it holds no
         exclusive mode, or holds it without a lease)."""
-        if self.lease_s is None or not any(m in self._exclusive for m in self._chain):
+        if self.lease_s is None or not self._in_exclusive():
             return math.inf
         latest_s = self._last_s if self._last_s is not None else 0.0
         return max(latest_s, self.lease_until())
@@ -555,8 +555,9 @@ class RoleEngine:
         was spent there (team chaos ``--replay 13:92``: a leader paused past its lease woke to
         the news that the next leader had died; Lead took the loss, the lapse then left it
         Follow with no election due, and nobody led again)."""
-        if self._view.lease_valid or self.lease_s is None:
-            return False
+        return self.lease_s is not None and not self._view.lease_valid and self._in_exclusive()
+
+    def _in_exclusive(self) -> bool:
         return any(m in self._exclusive for m in self._chain)
 
     def _disputed(self) -> bool:

@@ -287,9 +287,11 @@ class _Pauses:
         self.known: dict[int, set[int]] = {}  # a paused robot: the losses it knew of
         self.grasp: dict[int, int] = {}  # each robot's latest grasp command
 
+    def _dead(self) -> set[int]:
+        return set(self.kills.dead) if self.kills is not None else set()
+
     def _lost_now(self) -> set[int]:
-        dead = set(self.kills.dead) if self.kills is not None else set()
-        return dead | self.detected
+        return self._dead() | self.detected
 
     def due(self, now_s: float, bench: Bench) -> dict[int, Command]:
         """Pause, detect and resume what is due by now; the paused bodies' commands."""
@@ -317,8 +319,7 @@ class _Pauses:
         self.detected.discard(robot)
         missed = sorted(self._lost_now() - self.known.pop(robot))
         if missed and now_s is not None:  # as team mode's detector tells it on waking
-            dead = set(self.kills.dead) if self.kills is not None else set()
-            _lose(engine, missed, now_s, "paused", dead)
+            _lose(engine, missed, now_s, "paused", self._dead())
 
     def commanded(self, commands: Mapping[int, Command]) -> None:
         """Note each robot's grasp, so that a paused body keeps holding what it held."""

@@ -462,10 +462,8 @@ def lead_delivered(view: View) -> bool:
     tick; or vanished by the goal after a go). Without it the leader went on hiring for the
     object that was gone, and a robot took it 14 s after its delivery (chaos ``--replay
     33:9028 --family search``: the carrier killed 0.4 s before the box reached the goal)."""
-    o = seen(view, view.int_var("obj"))
-    if o is not None:
-        return o.delivered
-    return view.int_var("go_term") >= 1 and at_goal(view)
+    carried = view.int_var("go_term") >= 1
+    return (carried or seen(view, view.int_var("obj")) is not None) and delivered(view)
 
 
 def free(view: View) -> Assign:
