@@ -203,7 +203,7 @@ def _first_leader(view: View) -> Mapping[str, Value]:
 
 
 def _first_follower(view: View) -> Mapping[str, Value]:
-    return {"term": 1}
+    return {"term": 1, "push_v": f.push_to_goal(view)}
 
 
 # -- lead side of an exchange ------------------------------------------------------------------
@@ -272,7 +272,7 @@ def _return_due(view: View) -> bool:
     lead_s = view.float_var("lead_s")
     if (_explicit(view) and view.int_var("prev") < 0) or lead_s < float(f.p(view, "lead_min_s")):
         return False
-    if view.int_var("prev") not in view.peers:
+    if view.int_var("prev") not in view.peers and not f.unheard(view):
         # Nobody to give it back to: after a backup, `_backup_over_alone`; after a request,
         # lead on. Returned to a requester lost since, the lead was offered to the dead and
         # the leader waited for its answer to the end of the run (chaos ``--team --replay
@@ -285,23 +285,30 @@ def _return_due(view: View) -> bool:
 
 def _blocked(view: View) -> bool:
     """The plan needs a turn tighter than the turning radius, or the leader has made no
-    progress for ``wedge_s_max`` (pressed against something its plan did not see)."""
-    cooldown = view.float_var("since_return_s") >= float(f.p(view, "resign_cooldown_s"))
-    if not cooldown or view.vars["reason"] == "backup":
+    progress for ``wedge_s_max`` (pressed against something its plan did not see).
+
+    Within ``resign_cooldown_s`` of getting the lead back only an unheard pair's leader
+    resigns, and only wedged: its partner takes a box that stands longer than that for a
+    resignation (`flows.unheard`)."""
+    if view.vars["reason"] == "backup":
         return False
     stuck = view.float_var("wedged_s") >= float(f.p(view, "wedge_s_max"))
+    if view.float_var("since_return_s") < float(f.p(view, "resign_cooldown_s")):
+        return stuck and f.unheard(view)
     return stuck or f.cannot_turn_in_time(view)
 
 
 def _must_resign(view: View) -> bool:
-    """Blocked, with a teammate heard who can back the formation up."""
-    return bool(view.peers) and _blocked(view)
+    """Blocked, with a teammate heard who can back the formation up (or the partner of a pair
+    that hears nothing, `flows.unheard`: its arm will feel the resignation)."""
+    return (bool(view.peers) or f.unheard(view)) and _blocked(view)
 
 
 def _must_back_up_alone(view: View) -> bool:
     """Blocked, and no teammate is left to take over: the leader backs up itself (paper §5.2's
-    manoeuvre, without the exchange)."""
-    return not view.peers and _blocked(view)
+    manoeuvre, without the exchange). Not in an unheard pair: its partner would feel the box
+    come back, as at a resignation, and take the lead beside it."""
+    return not view.peers and not f.unheard(view) and _blocked(view)
 
 
 def _backing_up(view: View) -> Mapping[str, Value]:
@@ -313,7 +320,7 @@ def _backing_up(view: View) -> Mapping[str, Value]:
 def _backup_over_alone(view: View) -> bool:
     """Backed up for ``backup_s``, with the robot that resigned to this one no longer heard
     (or none): nobody to give the lead back to, so this robot heads for the goal itself."""
-    if view.vars["reason"] != "backup" or view.int_var("prev") in view.peers:
+    if view.vars["reason"] != "backup" or view.int_var("prev") in view.peers or f.unheard(view):
         return False
     return view.float_var("lead_s") >= float(f.p(view, "backup_s"))
 
@@ -408,7 +415,12 @@ def _implicit_wait_over(view: View) -> bool:
 
 
 def _implicit_gave(view: View) -> Mapping[str, Value]:
-    return {"term": view.int_var("term") + 1}
+    """The wait is over: follow. Unheard (`flows.unheard`) it pushes on as it backed, having
+    resigned (the robot that took over backs the box up), or towards the goal, having given
+    the lead back after a backup."""
+    back = view.vars["heir_for"] == "resign"
+    push = view.cmd[0] if back else f.push_to_goal(view)
+    return {"term": view.int_var("term") + 1, "push_v": push}
 
 
 # -- follow side of an exchange ----------------------------------------------------------------
@@ -542,7 +554,12 @@ def _settled_offer(view: View) -> bool:
 def _implicit_take(view: View) -> bool:
     """Take the lead without a message: this robot is the heir the last leader names, nobody
     leads, and it felt the box stall (the leader backing) or the leader's wait is over."""
-    if _explicit(view) or f.anyone_leading(view):
+    if _explicit(view):
+        return False
+    if f.unheard(view):  # a pair with no news: the arm alone carries the exchange
+        stood = min(view.float_var("stall_s"), view.float_var("follow_s"))  # in this Follow
+        return stood >= f.unheard_take_s(view)
+    if f.anyone_leading(view):
         return False
     namer = _naming_me(view)
     if namer is None:
@@ -581,6 +598,8 @@ def _naming_me(view: View) -> State | None:
 
 def _implicit_took(view: View) -> Mapping[str, Value]:
     term = max(view.int_var("term"), _peer_term(view)) + 1
+    if f.unheard(view):
+        return _took_unheard(view, term)
     namer = _naming_me(view)
     assert namer is not None  # the guard found the namer
     why = str(namer.data.get("heir_for", "resign"))  # as an offer's reason would say
@@ -590,6 +609,19 @@ def _implicit_took(view: View) -> Mapping[str, Value]:
     if why == "return":  # the lead comes back to me after a backup
         took["since_return_s"] = 0.0
     return {**took, "reason": LEAD_REASON.get(why, "goal")}
+
+
+def _took_unheard(view: View, term: int) -> Mapping[str, Value]:
+    """Taking the lead in an unheard pair: the partner resigned (this robot backs the box up),
+    or, if this robot resigned last (`heir_for`), the partner gives the lead back after its
+    backup (this robot heads for the goal again)."""
+    back = view.vars["heir_for"] == "resign"
+    took: dict[str, Value] = {
+        "term": term, "resigned": False, "prev": f.partner(view), "lapsed": False,
+    }  # fmt: skip
+    if back:
+        took["since_return_s"] = 0.0
+    return {**took, "reason": "goal" if back else "backup"}
 
 
 def _peer_term(view: View) -> int:
@@ -826,6 +858,7 @@ def _variables() -> list[Variable]:
         Variable("lapsed_at_s", 0.0),  # when it found its lease lapsed (failover)
         Variable("elect_due", False),  # a loss found the lead gone, nobody elected yet
         Variable("resigned_at_s", 0.0),
+        Variable("push_v", 0.0),  # an unheard follower's push (`flows.unheard`), m/s forward
         Variable("heading_ref", 0.0),  # a holonomic robot's heading as it began to carry
         timer("lead_s"),
         timer("wait_s"),

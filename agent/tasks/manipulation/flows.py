@@ -74,6 +74,7 @@ DEFAULTS: Mapping[str, Any] = {
     "implicit_cooldown_s": 4.0,
     "goal_slow_m": 0.8,
     "estimate_stale_s": 1.0,  # a follower's news of the leader older than this: yield to the arm
+    "silence_s": 3.0,  # a pair that has heard nothing of each other this long: `unheard`
     "heading_gain": 2.0,  # k3 of eq. 11, and a holonomic leader's heading keeping
     "leader_arm_gain": 1.0,  # f, g of eqs. 9-10: a holonomic follower relaxes the leader's arm
     "carry": "as_docked",  # or "lengthwise": a holonomic leader turns the box along its path
@@ -395,6 +396,31 @@ def latch_dir(view: View) -> Point:
     return (fx / norm, fy / norm) if norm > 1e-9 else (1.0, 0.0)
 
 
+def latch_point(view: View) -> Point:
+    """The latch point in the body frame: towards the box centre, at the robot's reach."""
+    fx, fy = latch_dir(view)
+    reach = float(view.params["reach_m"][view.robot])
+    return reach * fx, reach * fy
+
+
+def anchor_velocity(view: View) -> Point:
+    """The anchor's velocity, in the body frame: the latch point's own plus the arm's rate.
+
+    The arm's rate (``obs.arm[2:]``) is the deflection's derivative in the turning body frame;
+    the latch point at l moves at v + omega x l, and the frame's turn adds omega x d. It is
+    the box's own motion where this robot holds it, whatever this robot does: what the arm
+    feels of the others.
+    """
+    obs = obs_of(view)
+    th = obs.pose[2]
+    c, s = math.cos(th), math.sin(th)
+    vx, vy = c * obs.vel[0] + s * obs.vel[1], -s * obs.vel[0] + c * obs.vel[1]
+    omega = obs.vel[2]
+    lx, ly = latch_point(view)
+    dx, dy, rx, ry = obs.arm
+    return vx - omega * ly + rx - omega * dy, vy + omega * lx + ry + omega * dx
+
+
 def lateral_gain(view: View) -> float:
     """A turn rate per metre of lateral deflection that relaxes the arm where it is now.
 
@@ -658,9 +684,13 @@ def follow_flow(view: View) -> Actuation:
     leader = leader_state(view)
     arm = obs.arm
     if leader is None:
+        if unheard(view):
+            return _push_unheard(view)
         if p(view, "comm") == "implicit" and not steerless(view):
             return Actuation(view.cmd, grasp(view))  # keep pushing as the last leader asked
         return hold_flow(view)
+    if unheard(view):
+        return _push_unheard(view)
     if view.now_s - leader.t_s > float(p(view, "estimate_stale_s")):
         return _yield_to_arm(view)
     if holonomic(view):
@@ -831,6 +861,32 @@ def _yield_to_arm(view: View) -> Actuation:
         return Actuation((ux, uy, keep_heading(view)), grasp(view))
     v = k * obs.arm[0]
     omega = lateral_gain(view) * obs.arm[1]
+    radius = float(p(view, "turn_radius_m")[view.robot])
+    return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
+
+
+def _push_unheard(view: View) -> Actuation:
+    """An unheard follower (`unheard`): eqs. 7-8 with the leader's state estimated by what this
+    robot holds: its heading as the box's axis (the line from this robot through the box
+    centre, the way this robot faces), its speed as the push this robot last made
+    (``push_v``); the arm's deflection trims both.
+
+    Yielding to the arm alone, it would leave a box that needs both robots standing; pushing
+    on, it keeps the formation going, and the box stands against it only when the other robot
+    stops or reverses, or the box is caught."""
+    obs = obs_of(view)
+    x, y, th = obs.pose
+    bx, by = box_centre(view)
+    axis = math.atan2(by - y, bx - x)
+    if math.cos(wrap(axis - th)) < 0.0:
+        axis = wrap(axis + math.pi)
+    other = partner(view)
+    me, them = offset(view, view.robot), offset(view, other if other is not None else view.robot)
+    distance = max(0.3, math.hypot(me[0] - them[0], me[1] - them[1]))
+    arm_k, lateral_k = float(p(view, "arm_gain")), float(p(view, "arm_gain_lateral"))
+    v, _, omega = follow_unicycle(
+        obs.pose, axis, view.float_var("push_v"), distance, obs.arm, arm_k, lateral_k
+    )
     radius = float(p(view, "turn_radius_m")[view.robot])
     return Actuation((v, 0.0, limit_turn(v, omega, radius)), grasp(view))
 
@@ -1041,6 +1097,59 @@ def stall_rate(view: View) -> float:
     value = view.vars["stall_s"]
     assert isinstance(value, float)
     return -value / view.dt_s if view.dt_s > 0 else 0.0
+
+
+def partner(view: View) -> int | None:
+    """The other robot of a pair of unicycles that holds the box at its two ends (front and
+    back, along its heading: the paper's Labmates of Figs. 7-9), or None for any other team."""
+    team: list[int] = p(view, "team")
+    if len(team) != 2 or view.robot not in team or any(p(view, "holonomic")[r] for r in team):
+        return None
+    other = team[0] if team[1] == view.robot else team[1]
+    me, them = offset(view, view.robot), offset(view, other)
+    rx, ry = me[0] - them[0], me[1] - them[1]
+    h0 = float(p(view, "heading0_rad"))
+    along = rx * math.cos(h0) + ry * math.sin(h0)
+    return other if abs(along) > 0.5 * math.hypot(rx, ry) else None
+
+
+def unheard(view: View) -> bool:
+    """Implicit communication in a pair (`partner`) that has heard nothing of the other robot
+    for ``silence_s`` (nor learnt that it was lost): the exchange rests on the arm alone.
+
+    Neither robot can move the box alone (k = 2), so a follower that hears nothing keeps
+    pushing as it last did (`push_v`, `follow_flow`), and all its arm can feel of the other
+    is whether the box moves: a resigner reversing stops it, and so does a box caught on
+    something. So a follower takes the lead once the box has stood against its push for
+    `unheard_take_s`: longer than a leader of a pair drives a box that stands (it resigns
+    once wedged, ``wedge_s_max``, with no cooldown when unheard; one that took over to back
+    the formation up gives the lead back after ``backup_s``, rather than lead on from
+    behind: `automaton`). Beyond two robots physics cannot tell the followers which of them
+    is to lead, and a holonomic robot may drive the box any way: the broadcasts decide."""
+    if p(view, "comm") != "implicit":
+        return False
+    other = partner(view)
+    if other is None or other in view.gone:
+        return False
+    state = view.peers.get(other)
+    return state is None or view.now_s - state.t_s > float(p(view, "silence_s"))
+
+
+def push_to_goal(view: View) -> float:
+    """The forward speed a unicycle pushes at to carry the box towards the goal (reversing if
+    it faces away): an unheard follower's first estimate of its leader's (`unheard`)."""
+    x, y, th = obs_of(view).pose if view.obs is not None else (0.0, 0.0, 0.0)
+    gx, gy = goal_center(view)
+    ahead = math.cos(th) * (gx - x) + math.sin(th) * (gy - y)
+    return math.copysign(float(p(view, "speed_mps")), ahead)
+
+
+def unheard_take_s(view: View) -> float:
+    """How long the box must stand against an unheard follower's push before it takes the lead
+    (`unheard`): the stall's own evidence time past the longest a leader drives a box that
+    stands."""
+    wedge, backup = float(p(view, "wedge_s_max")), float(p(view, "backup_s"))
+    return float(p(view, "stall_s")) + max(wedge, backup)
 
 
 def anyone_leading(view: View) -> bool:
