@@ -287,14 +287,15 @@ def _blocked(view: View) -> bool:
     """The plan needs a turn tighter than the turning radius, or the leader has made no
     progress for ``wedge_s_max`` (pressed against something its plan did not see).
 
-    Within ``resign_cooldown_s`` of getting the lead back only an unheard pair's leader
-    resigns, and only wedged: its partner takes a box that stands longer than that for a
-    resignation (`flows.unheard`)."""
+    Within ``resign_cooldown_s`` of getting the lead back only the leader of a pair that
+    communicates implicitly resigns, and only wedged: its partner, if it hears nothing
+    (`flows.unheard`; whatever this robot hears of it), takes a box that stands longer than
+    that for a resignation."""
     if view.vars["reason"] == "backup":
         return False
     stuck = view.float_var("wedged_s") >= float(f.p(view, "wedge_s_max"))
     if view.float_var("since_return_s") < float(f.p(view, "resign_cooldown_s")):
-        return stuck and f.unheard(view)
+        return stuck and not _explicit(view) and f.partner(view) is not None
     return stuck or f.cannot_turn_in_time(view)
 
 
@@ -347,7 +348,7 @@ def _returning(view: View) -> Mapping[str, Value]:
 
 
 def _gave_up(view: View) -> dict[str, Value]:
-    return {"resigned": True, "saw_lead": False, "resigned_at_s": view.now_s}
+    return {"resigned": True, "saw_lead": False, "resigned_at_s": view.now_s, "moved_s": 0.0}
 
 
 def _sees_takeover(view: View) -> bool:
@@ -558,7 +559,8 @@ def _implicit_take(view: View) -> bool:
         return False
     if f.unheard(view):  # a pair with no news: the arm alone carries the exchange
         stood = min(view.float_var("stall_s"), view.float_var("follow_s"))  # in this Follow
-        return stood >= f.unheard_take_s(view)
+        moved = view.float_var("moved_s") >= float(f.p(view, "stall_s"))
+        return moved and stood >= f.unheard_take_s(view)
     if f.anyone_leading(view):
         return False
     namer = _naming_me(view)
@@ -680,7 +682,7 @@ def build() -> Automaton:
              doc="plan the path and drive; broadcast state"),
         Mode(FOLLOW, arm.follow_flow, parent=TRANSPORT, on_entry=_restart("follow_s"),
              on_exit=_settled,
-             rates={"stall_s": f.stall_rate},
+             rates={"stall_s": f.stall_rate, "moved_s": f.moved_rate},
              doc="follow the leader (eqs. 7-8 or 9-11) with arm feedback"),
         Mode(ACCEPT, arm.follow_flow, parent=TRANSPORT,
              doc="accepted an offered lead; waits for the confirm"),
@@ -864,6 +866,7 @@ def _variables() -> list[Variable]:
         timer("wait_s"),
         timer("follow_s"),
         Variable("stall_s", 0.0, VarKind.CONTINUOUS, 0.0),
+        Variable("moved_s", 0.0, VarKind.CONTINUOUS, 0.0),  # `flows.moved_rate`
         Variable("wedged_s", 0.0, VarKind.CONTINUOUS, 0.0),
         Variable("box_fx", 0.0, VarKind.CONTINUOUS, 0.0),  # the box, smoothed (`box_speed`)
         Variable("box_fy", 0.0, VarKind.CONTINUOUS, 0.0),

@@ -1117,12 +1117,13 @@ def unheard(view: View) -> bool:
     """Implicit communication in a pair (`partner`) that has heard nothing of the other robot
     for ``silence_s`` (nor learnt that it was lost): the exchange rests on the arm alone.
 
-    Neither robot can move the box alone (k = 2), so a follower that hears nothing keeps
-    pushing as it last did (`push_v`, `follow_flow`), and all its arm can feel of the other
-    is whether the box moves: a resigner reversing stops it, and so does a box caught on
-    something. So a follower takes the lead once the box has stood against its push for
+    A box one robot cannot move alone (k = 2) needs the follower's push, so a follower that
+    hears nothing pushes on as it last did (``push_v``, `follow_flow`), and all its arm can
+    feel of the other is whether the box moves: a resigner reversing stops it, and so does a
+    box caught on something. So a follower takes the lead once it has felt the partner lead
+    since its own last lead (`moved_rate`) and the box has then stood against its push for
     `unheard_take_s`: longer than a leader of a pair drives a box that stands (it resigns
-    once wedged, ``wedge_s_max``, with no cooldown when unheard; one that took over to back
+    once wedged, ``wedge_s_max``, even within its resign cooldown; one that took over to back
     the formation up gives the lead back after ``backup_s``, rather than lead on from
     behind: `automaton`). Beyond two robots physics cannot tell the followers which of them
     is to lead, and a holonomic robot may drive the box any way: the broadcasts decide."""
@@ -1146,10 +1147,29 @@ def push_to_goal(view: View) -> float:
 
 def unheard_take_s(view: View) -> float:
     """How long the box must stand against an unheard follower's push before it takes the lead
-    (`unheard`): the stall's own evidence time past the longest a leader drives a box that
-    stands."""
+    (`unheard`): the stall's own evidence time, past the longest a leader drives a box that
+    stands (``wedge_s_max``, or ``backup_s`` backing up) after it has found it standing — its
+    smoothed box speed (`box_speed`) falls under a tenth of its command ln 10 ≈ 2.3 lags after
+    the box stops, so three lags (generated pair 300, fault-free but unheard: with one second
+    for it, the follower took the lead 0.9 s before the wedged leader resigned)."""
     wedge, backup = float(p(view, "wedge_s_max")), float(p(view, "backup_s"))
-    return float(p(view, "stall_s")) + max(wedge, backup)
+    return float(p(view, "stall_s")) + max(wedge, backup) + 3.0 * BOX_LAG_S
+
+
+def moved_rate(view: View) -> float:
+    """Rate of the moved timer, which counts (never back) the time a follower has moved the
+    way it pushes (``push_v``) since it last left Lead (reset then): the partner of an unheard
+    pair leads then, as two followers' pushes oppose (one backs, one heads for the goal), and
+    so an unheard follower takes a box that stands for a resignation only after it has felt the
+    partner lead since its own (`unheard`): a stand that began before the partner took the
+    lead is no sign that it gave it up (generated pair 19: the two took the lead 2.3 s apart,
+    the first turning on the spot against the standing box)."""
+    push = view.float_var("push_v")
+    if view.obs is None or abs(push) < 0.05:
+        return 0.0
+    obs = obs_of(view)
+    ahead = obs.vel[0] * math.cos(obs.pose[2]) + obs.vel[1] * math.sin(obs.pose[2])
+    return evidence(view) if ahead * math.copysign(1.0, push) >= 0.3 * abs(push) else 0.0
 
 
 def anyone_leading(view: View) -> bool:
