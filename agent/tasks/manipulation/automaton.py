@@ -307,8 +307,8 @@ def _must_resign(view: View) -> bool:
 
 def _must_back_up_alone(view: View) -> bool:
     """Blocked, and no teammate is left to take over: the leader backs up itself (paper §5.2's
-    manoeuvre, without the exchange). Not in an unheard pair: its partner would feel the box
-    come back, as at a resignation, and take the lead beside it."""
+    manoeuvre, without the exchange). Not in an unheard pair: its partner would take the box
+    standing against its push for a resignation, and lead beside it."""
     return not view.peers and not f.unheard(view) and _blocked(view)
 
 
@@ -554,7 +554,9 @@ def _settled_offer(view: View) -> bool:
 
 def _implicit_take(view: View) -> bool:
     """Take the lead without a message: this robot is the heir the last leader names, nobody
-    leads, and it felt the box stall (the leader backing) or the leader's wait is over."""
+    leads, and it felt the box stall (the leader backing) or the leader's wait is over. In an
+    unheard pair (`flows.unheard`): the box stood against its push long enough, after it felt
+    the partner lead."""
     if _explicit(view):
         return False
     if f.unheard(view):  # a pair with no news: the arm alone carries the exchange
