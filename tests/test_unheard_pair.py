@@ -47,6 +47,7 @@ def test_every_message_lost_the_pair_still_exchanges_the_lead(seed: int) -> None
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # about 90 s on one core: this catches a hang, not a slow machine
 def test_every_message_lost_seeds_1_to_200() -> None:
     for seed in range(1, 201):
         _assert_exchanged(run_file(COMM, _silent(seed)))
