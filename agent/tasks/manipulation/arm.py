@@ -11,7 +11,7 @@ blended into one that moves the latch point towards the anchor, and beyond ``ARM
 command alone drives. The paper's followers relax their arms in eqs. 7-11 (f, g of x_a);
 this extends the same compliance to every robot that holds the box, the leader included.
 
-The latch point is at the robot's reach (``reach_m``) along `flows.latch_dir` (`flows.latch_point`).
+The latch point is at the robot's reach (``reach_m``) along `flows.latch_dir`.
 A unicycle moves its latch point (lx, ly) at (v - omega ly, omega lx) in its body frame, so the
 command is solved for that velocity; a holonomic robot translates and keeps its heading.
 """
@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 from agent.automaton.model import Actuation, View
-from agent.controllers import limit_norm, limit_turn, to_world
+from agent.controllers import Point, limit_norm, limit_turn, to_world
 from agent.tasks.manipulation import flows as f
 
 RELIEVE_GAIN = 3.0  # 1/s: latch speed per metre of deflection
@@ -74,14 +74,37 @@ def _relief(view: View) -> tuple[float, float, float]:
     """A command that moves the latch point with the anchor, and towards it at RELIEVE_GAIN x
     deflection (so the deflection decays even while the box moves away)."""
     obs = f.obs_of(view)
-    ax, ay = f.anchor_velocity(view)
+    ax, ay = _anchor_velocity(view)
     tx, ty = ax + RELIEVE_GAIN * obs.arm[0], ay + RELIEVE_GAIN * obs.arm[1]  # body frame
     speed = 1.5 * float(f.p(view, "speed_mps"))
     if f.holonomic(view):
         ux, uy = limit_norm(*to_world(obs.pose, tx, ty), speed)
         return ux, uy, 0.0
-    lx, ly = f.latch_point(view)
+    lx, ly = _latch(view)
     omega = ty / lx if abs(lx) > LATERAL_MIN * math.hypot(lx, ly) else 0.0
     v = max(-speed, min(speed, tx + omega * ly))
     radius = float(f.p(view, "turn_radius_m")[view.robot])
     return v, 0.0, limit_turn(v, omega, radius)
+
+
+def _latch(view: View) -> Point:
+    """The latch point in the body frame: towards the box centre, at the robot's reach."""
+    fx, fy = f.latch_dir(view)
+    reach = float(view.params["reach_m"][view.robot])
+    return reach * fx, reach * fy
+
+
+def _anchor_velocity(view: View) -> Point:
+    """The anchor's velocity, in the body frame: the latch point's own plus the arm's rate.
+
+    The arm's rate (``obs.arm[2:]``) is the deflection's derivative in the turning body frame;
+    the latch point at l moves at v + omega x l, and the frame's turn adds omega x d.
+    """
+    obs = f.obs_of(view)
+    th = obs.pose[2]
+    c, s = math.cos(th), math.sin(th)
+    vx, vy = c * obs.vel[0] + s * obs.vel[1], -s * obs.vel[0] + c * obs.vel[1]
+    omega = obs.vel[2]
+    lx, ly = _latch(view)
+    dx, dy, rx, ry = obs.arm
+    return vx - omega * ly + rx - omega * dy, vy + omega * lx + ry + omega * dx

@@ -419,8 +419,7 @@ def _implicit_gave(view: View) -> Mapping[str, Value]:
     """The wait is over: follow. Unheard (`flows.unheard`) it pushes on as it backed, having
     resigned (the robot that took over backs the box up), or towards the goal, having given
     the lead back after a backup."""
-    back = view.vars["heir_for"] == "resign"
-    push = view.cmd[0] if back else f.push_to_goal(view)
+    push = view.cmd[0] if _resigned_last(view) else f.push_to_goal(view)
     return {"term": view.int_var("term") + 1, "push_v": push}
 
 
@@ -615,11 +614,16 @@ def _implicit_took(view: View) -> Mapping[str, Value]:
     return {**took, "reason": LEAD_REASON.get(why, "goal")}
 
 
+def _resigned_last(view: View) -> bool:
+    """This robot last left Lead resigning (not giving the lead back after a backup)."""
+    return view.vars["heir_for"] == "resign"
+
+
 def _took_unheard(view: View, term: int) -> Mapping[str, Value]:
     """Taking the lead in an unheard pair: the partner resigned (this robot backs the box up),
     or, if this robot resigned last (`heir_for`), the partner gives the lead back after its
     backup (this robot heads for the goal again)."""
-    back = view.vars["heir_for"] == "resign"
+    back = _resigned_last(view)
     took: dict[str, Value] = {
         "term": term, "resigned": False, "prev": f.partner(view), "lapsed": False,
     }  # fmt: skip

@@ -396,31 +396,6 @@ def latch_dir(view: View) -> Point:
     return (fx / norm, fy / norm) if norm > 1e-9 else (1.0, 0.0)
 
 
-def latch_point(view: View) -> Point:
-    """The latch point in the body frame: towards the box centre, at the robot's reach."""
-    fx, fy = latch_dir(view)
-    reach = float(view.params["reach_m"][view.robot])
-    return reach * fx, reach * fy
-
-
-def anchor_velocity(view: View) -> Point:
-    """The anchor's velocity, in the body frame: the latch point's own plus the arm's rate.
-
-    The arm's rate (``obs.arm[2:]``) is the deflection's derivative in the turning body frame;
-    the latch point at l moves at v + omega x l, and the frame's turn adds omega x d. It is
-    the box's own motion where this robot holds it, whatever this robot does: what the arm
-    feels of the others.
-    """
-    obs = obs_of(view)
-    th = obs.pose[2]
-    c, s = math.cos(th), math.sin(th)
-    vx, vy = c * obs.vel[0] + s * obs.vel[1], -s * obs.vel[0] + c * obs.vel[1]
-    omega = obs.vel[2]
-    lx, ly = latch_point(view)
-    dx, dy, rx, ry = obs.arm
-    return vx - omega * ly + rx - omega * dy, vy + omega * lx + ry + omega * dx
-
-
 def lateral_gain(view: View) -> float:
     """A turn rate per metre of lateral deflection that relaxes the arm where it is now.
 
@@ -881,7 +856,8 @@ def _push_unheard(view: View) -> Actuation:
     if math.cos(wrap(axis - th)) < 0.0:
         axis = wrap(axis + math.pi)
     other = partner(view)
-    me, them = offset(view, view.robot), offset(view, other if other is not None else view.robot)
+    assert other is not None  # unheard: a pair
+    me, them = offset(view, view.robot), offset(view, other)
     distance = max(0.3, math.hypot(me[0] - them[0], me[1] - them[1]))
     arm_k, lateral_k = float(p(view, "arm_gain")), float(p(view, "arm_gain_lateral"))
     v, _, omega = follow_unicycle(
