@@ -50,7 +50,8 @@ from agent.tasks.manipulation.flows import ACCEPT, FOLLOW, LEAD, WAIT
 from netem.faults import PEER_KINDS
 from rolecast.chaos import faults as fl
 from rolecast.chaos.case import Case, Drawn, bound_s, draw, execute, run_case
-from rolecast.sim.world_run import RunOptions, run_file
+from rolecast.chaos.generate import generate, scenario_of
+from rolecast.sim.world_run import RunOptions, run, run_file
 from wire.body import Observation
 from wire.messages import Event, State
 
@@ -388,9 +389,6 @@ def test_a_leader_whose_requester_is_lost_leads_on_rather_than_offering_the_lead
     """Chaos `--team --replay 9:70` (found in team mode, replayed here in bench mode): robot 1
     took the lead on robot 2's request, robot 2 was killed, and once the obstacle was passed
     robot 1 returned the lead to it and waited in Wait for its answer to the end of the run."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 8029280797071937183, robots=5))
     done = run(scenario, RunOptions(seed=1, comm="explicit"), kill={2: 21.4},
                pause={3: (10.3, 17.8)})  # fmt: skip
@@ -437,9 +435,6 @@ def test_an_offer_newer_than_the_one_accepted_is_answered_from_accept() -> None:
 def test_a_robot_paused_through_hand_overs_is_declined_the_offer_it_accepts_on_waking() -> None:
     """`--team --replay 10:36` in bench mode: paused from 8.9 s to 39.4 s, robot 3 accepts an
     offer of term 2 on waking; declined, it follows, and takes the next offer made to it."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 3255460933422600621, robots=3))
     done = run(scenario, RunOptions(seed=1, comm="explicit"), pause={3: (8.9, 39.4)})
     woke = [c for c in done.summary["role_changes"] if c[0] >= 39.4 and c[1] == 3]
@@ -456,9 +451,6 @@ def test_a_leader_whose_follower_is_held_out_of_its_sight_finds_the_box_stuck_an
     itself wedged and drove for 250 s (in team mode it resigned, but led back to the same place
     after each backup). The box's own speed tells it is stuck; resigning, it records where the
     follower is held, and plans round that place once it leads again."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 1998580663537379333, robots=6))
     done = run(scenario, RunOptions(seed=1), kill={2: 3.2})
     changes = [c for c in done.summary["role_changes"] if c[0] > 3.2 and c[3] in (LEAD, WAIT)]
@@ -471,9 +463,6 @@ def test_a_holonomic_team_crawling_with_a_heavy_box_does_not_resign_it_over_and_
     box that needs all three (k = 3), no obstacle; the box moves at a fifth of the leader's
     command, its body with it, and the leader, wedged by its body's speed, resigned every 3 s
     to the end of the run (38 leader changes)."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 1815251713172486884, robots=3))
     done = run(scenario, RunOptions(seed=1))
     assert done.summary["completed"], done.summary["end_reason"]
@@ -485,9 +474,6 @@ def test_a_lone_robot_pushing_blind_remembers_every_side_it_felt_the_obstacle_on
     the box's front killed at 6.6 s. The survivor, pushing from behind, cannot see the obstacle
     its box meets; it felt it on one side, went round, felt it on the other, forgot the first
     and went back, for 220 s. It now plans round the last points it felt."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 2542595896818295802, robots=2))
     done = run(scenario, RunOptions(seed=1), kill={1: 6.6})
     assert done.summary["completed"], done.summary["end_reason"]
@@ -500,9 +486,6 @@ def test_a_leader_paused_past_its_lease_takes_the_lead_left_by_a_robot_killed_me
     alone may not lead (no majority). Robot 1 woke in Lead to the loss of robot 2, took it in
     Lead, stepped down as its lease had lapsed, and nobody led again: its loss was spent, and
     robot 3's election waited on robot 1, the lower id."""
-    from rolecast.chaos.generate import generate, scenario_of
-    from rolecast.sim.world_run import run
-
     scenario = scenario_of(generate("manipulation", 4134488447089079308, robots=3))
     done = run(scenario, RunOptions(seed=1), pause={1: (2.95, 31.9)}, kill={2: 15.7})
     woke = [c for c in done.summary["role_changes"] if c[0] >= 31.9]
