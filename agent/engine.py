@@ -603,7 +603,8 @@ class RoleEngine:
         view = self._view
         view.msg = event
         for edge in edges:
-            if edge.guard is None or edge.guard(view):
+            guard = edge.guard
+            if guard is None or guard(view):
                 self._fire_self(edge, step)  # it touches no mailbox
                 return True
         return False
@@ -642,24 +643,28 @@ class RoleEngine:
         """Take a self-transition: its reset and sends, and the record of it."""
         self.counters["self_transitions"] += 1
         view = self._view
-        if edge.reset is not None:
-            assign = edge.reset(view)
+        reset = edge.reset
+        if reset is not None:
+            assign = reset(view)
             if assign:
                 self._assign(assign, edge.label)
-        if edge.send is not None:
-            out = edge.send(view)
+        send = edge.send
+        if send is not None:
+            out = send(view)
             if out:
                 self._send_all(edge, out, step)
         # Records are frozen: one taken again in the same step, in the same mode, is shared
         # (a leader's offer fires the same self-transition in every robot that hears it).
-        last, leaf, now_s = self._last_self, self._leaf, view.now_s
+        last = self._last_self
         if (
             last is None
             or edge is not self._last_self_edge
-            or last.t_s != now_s
-            or last.source != leaf
+            or last.t_s != view.now_s
+            or last.source != self._leaf
         ):
-            last = self._last_self = _transition(now_s, self.robot, leaf, leaf, edge)
+            last = self._last_self = _transition(
+                view.now_s, self.robot, self._leaf, self._leaf, edge
+            )
             self._last_self_edge = edge
         step.transitions.append(last)
 

@@ -9,8 +9,12 @@ a robot does not change the streams of the links that already existed.
 ``receive_many`` takes one message to many receivers (a broadcast, in bench mode) in one call:
 the same links, draws and counters as ``receive`` once per receiver, without its per-call
 overhead, and with nothing drawn on perfect links. It keeps, per sender and kind, the links to
-the receivers it was last given (the same tuple, tick after tick, with an unlimited radio), so
-a broadcast over perfect links costs a counter update per link and nothing else.
+the receivers it was last given (the same tuple, tick after tick, with an unlimited radio). A
+fan whose links are all perfect makes no ``Link`` at all: it counts the broadcasts it carried,
+and each link's counters are made from that count when they are asked for (``counters``,
+``totals``) or when the fan's receivers change. So a broadcast over perfect links costs one
+addition, whatever the number of receivers, and a large fault-free team holds no per-link
+objects (200 robots: about 80,000 fewer, which the garbage collector no longer walks).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import ClassVar, Protocol, TypeVar
 
-from netem.faults import NetemConfig
+from netem.faults import LinkFaults, NetemConfig
 from netem.link import PERFECT, Link, LinkCounters
 
 LinkKey = tuple[int, int, str]
@@ -49,9 +53,9 @@ class _Fan:
     """The links one sender's messages of one kind take to one set of receivers."""
 
     receivers: Sequence[int]
-    links: list[Link | None]  # per receiver; None: the sender itself
-    perfect: bool  # every link perfect
-    counters: list[LinkCounters]  # the links' counters, in receiver order
+    links: list[Link | None]  # per receiver (None: the sender itself); empty if perfect
+    perfect: bool  # every link perfect: no links made, broadcasts counted in `carried`
+    carried: int = 0  # broadcasts of a perfect fan not yet added to its links' counters
 
 
 class Netem:
@@ -70,9 +74,7 @@ class Netem:
         link = self._links.get(key)
         if link is None:
             faults = self.config.faults_for(src, dst, kind)
-            perfect = self._perfect.get(id(faults))  # the config's faults live as long as it
-            if perfect is None:
-                perfect = self._perfect[id(faults)] = faults == PERFECT
+            perfect = self._is_perfect(faults)
             # A perfect link never draws, so its seed is never used: not worth a hash.
             seed = 0 if perfect else link_seed(self.seed, src, dst, kind)
             link = Link(faults, seed, faults_until_s=self.config.loss_until_s, perfect=perfect)
@@ -95,11 +97,11 @@ class Netem:
         src, kind = msg.sender, msg.TYPE
         fan = self._fans.get((src, kind))
         if fan is None or fan.receivers is not receivers:
+            if fan is not None:
+                self._settle(src, kind, fan)
             fan = self._fans[(src, kind)] = self._fan(src, kind, receivers)
         if fan.perfect:  # every link perfect: each copy arrives at once, nothing is drawn
-            for counters in fan.counters:
-                counters.sent += 1
-                counters.delivered += 1
+            fan.carried += 1
             return receivers, []
         at_once: list[int] = []
         later: list[tuple[int, float]] = []
@@ -120,19 +122,61 @@ class Netem:
         return at_once, later
 
     def _fan(self, src: int, kind: str, receivers: Sequence[int]) -> _Fan:
-        """The links from src to each of `receivers` for `kind` (None for loopback)."""
+        """The links from src to each of `receivers` for `kind` (None for loopback), or none
+        made if every one of them is perfect."""
+        if self._all_perfect(src, kind, receivers):
+            return _Fan(receivers, [], perfect=True)
         links = [None if dst == src else self.link(src, dst, kind) for dst in receivers]
         perfect = all(link is None or link.perfect for link in links)
-        counters = [link.counters for link in links if link is not None]
-        return _Fan(receivers, links, perfect, counters)
+        if perfect:
+            return _Fan(receivers, [], perfect=True)
+        return _Fan(receivers, links, perfect=False)
+
+    def _all_perfect(self, src: int, kind: str, receivers: Sequence[int]) -> bool:
+        """Whether the config gives every link from src to `receivers` for `kind` no faults,
+        told without making the links (one look when no link has faults of its own)."""
+        config = self.config
+        if not config.per_link:
+            return self._is_perfect(config.per_kind.get(kind, config.default))
+        return all(
+            dst == src or self._is_perfect(config.faults_for(src, dst, kind)) for dst in receivers
+        )
+
+    def _is_perfect(self, faults: LinkFaults) -> bool:
+        perfect = self._perfect.get(id(faults))  # the config's faults live as long as it
+        if perfect is None:
+            perfect = self._perfect[id(faults)] = faults == PERFECT
+        return perfect
+
+    def _settle(self, src: int, kind: str, fan: _Fan) -> None:
+        """Add a perfect fan's broadcasts to the counters of its links (made now if new)."""
+        if not fan.carried:
+            return
+        n, fan.carried = fan.carried, 0
+        for dst in fan.receivers:
+            if dst != src:
+                counters = self.link(src, dst, kind).counters
+                counters.sent += n
+                counters.delivered += n
+
+    def _settle_all(self) -> None:
+        for (src, kind), fan in self._fans.items():
+            self._settle(src, kind, fan)
 
     def counters(self) -> dict[LinkKey, LinkCounters]:
-        """A snapshot of every link's counters, in the order the links were first used."""
+        """A snapshot of every link's counters, in the order the links were first used
+        (for a perfect fan's links: first counted)."""
+        self._settle_all()
         return {key: replace(link.counters) for key, link in self._links.items()}
 
     def totals(self) -> LinkCounters:
-        """The sum of all links' counters (loopback messages are not counted)."""
+        """The sum of all links' counters (loopback messages are not counted); a perfect
+        fan's broadcasts are added without making its links."""
         total = LinkCounters()
         for link in self._links.values():
             total = total + link.counters
+        for (src, _kind), fan in self._fans.items():
+            if fan.carried:
+                copies = fan.carried * sum(1 for dst in fan.receivers if dst != src)
+                total = total + LinkCounters(sent=copies, delivered=copies)
         return total

@@ -8,12 +8,18 @@ function of the robot's state, a record, the links of a broadcast) is what would
 from __future__ import annotations
 
 import dataclasses
+import gc
+
+import pytest
 
 from agent.automaton import Automaton, Edge, EdgeKind, Mode, Variable, View
 from agent.automaton.model import per_state
-from agent.engine import RoleEngine
+from agent.engine import RoleEngine, StepResult
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
+from rolecast.sim.lockstep import Bench
+from rolecast.sim.world_run import setup_frozen
+from wire.body import Command
 from wire.messages import BROADCAST, Event
 
 S = EdgeKind.SELF
@@ -88,3 +94,58 @@ def test_a_broadcast_reaches_as_many_one_link_at_a_time() -> None:
     assert {key: (c.sent, c.delivered) for key, c in many.counters().items()} == {
         key: (c.sent, c.delivered) for key, c in one.counters().items()
     }
+
+
+def test_a_perfect_fan_counts_as_its_links_would_without_making_them() -> None:
+    """A fault-free broadcast makes no Link; its links' counters appear when asked for, when
+    its receivers change, and in the totals, as one link at a time would count them."""
+    fans, one = Netem(NetemConfig(), 3), Netem(NetemConfig(), 3)
+    everyone, fewer = (1, 2, 3, 4), (1, 3)
+    for k in range(5):
+        receivers = everyone if k < 3 else fewer
+        msg = Event(1, k + 1, 0.1 * k, BROADCAST, "offer")
+        fans.receive_many(0.1 * k, msg, receivers)
+        for dst in receivers:
+            one.receive(0.1 * k, dst, msg)
+        if k == 1:
+            assert fans._links == {}  # nothing made while the fan only counts
+            assert fans.totals() == one.totals()  # totals read the count, still no links
+            assert fans._links == {}
+    assert fans.totals() == one.totals()
+    assert fans.counters() == one.counters()
+    assert fans.counters()[(1, 3, "event")].sent == 5
+
+
+def test_a_fan_with_one_faulty_link_makes_its_links() -> None:
+    config = NetemConfig(per_link={(1, 3): LinkFaults(loss_p=0.5)})
+    fans, one = Netem(config, 9), Netem(config, 9)
+    for k in range(30):
+        msg = Event(1, k + 1, 0.1 * k, BROADCAST, "offer")
+        at_once, _ = fans.receive_many(0.1 * k, msg, (1, 2, 3))
+        copies = [dst for dst in (1, 2, 3) for _ in one.receive(0.1 * k, dst, msg)]
+        assert list(at_once) == copies
+    assert fans.counters() == one.counters()
+    assert 0 < fans.counters()[(1, 3, "event")].dropped < 30
+
+
+def test_the_bench_hands_a_robot_only_what_it_reads() -> None:
+    """A unicast reaches only its robot's inbox (the others' engines would drop it unread),
+    yet every copy is carried and counted, and a broadcast reaches everyone."""
+    engines = {r: _counting_engine([], []) for r in (1, 2, 3)}
+    bench = Bench("t", engines, Netem(NetemConfig(), 1), 0.1)
+    to_3 = Event(1, 1, 0.0, 3, "ping", data={"bump": False})
+    to_all = Event(1, 2, 0.0, BROADCAST, "ping", data={"bump": False})
+    result = StepResult(Command(1, 1, 0.0, (0.0, 0.0, 0.0)), (to_3, to_all), (), ())
+    bench._publish(result, 0.0)
+    assert bench._inbox == {1: [to_all], 2: [to_all], 3: [to_3, to_all]}
+    assert bench.deliveries == 6
+    assert bench.netem.totals().delivered == 4  # loopback is not counted by the links
+
+
+def test_a_run_leaves_the_collector_as_it_found_it() -> None:
+    with setup_frozen():
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError), setup_frozen():
+        raise RuntimeError("a run that fails")
+    assert gc.get_freeze_count() == 0

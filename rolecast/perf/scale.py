@@ -72,7 +72,7 @@ def scenario(robots: int, range_m: float | None, sim_s: float) -> Scenario:
 
 def measure_one(robots: int, range_m: float | None, sim_s: float, seed: int) -> dict[str, Any]:
     """Run one size in this process: the figures of the module docstring."""
-    from rolecast.sim.world_run import RunOptions, setup
+    from rolecast.sim.world_run import RunOptions, setup, setup_frozen
 
     clock = time.perf_counter
     start = clock()
@@ -80,11 +80,12 @@ def measure_one(robots: int, range_m: float | None, sim_s: float, seed: int) -> 
     setup_s = clock() - start
     start = clock()
     obs = world.observe()
-    while not world.done and world.t_s < sim_s:
-        results = bench.step(obs, now_s=world.t_s)
-        binding.on_tick(world, engines, obs)
-        obs = world.step_to_sense({r.command.sender: r.command for r in results})
-        bench.reach.place(world.robot_ids, world.robot_xy())
+    with setup_frozen():  # as `world_run.run` steps a run
+        while not world.done and world.t_s < sim_s:
+            results = bench.step(obs, now_s=world.t_s)
+            binding.on_tick(world, engines, obs)
+            obs = world.step_to_sense({r.command.sender: r.command for r in results})
+            bench.reach.place(world.robot_ids, world.robot_xy())
     loop_s = clock() - start
     steps, ticks, run_s, reason = world.step_count, bench.tick, world.t_s, world.end_reason
     start = clock()

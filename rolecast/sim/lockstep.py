@@ -16,6 +16,7 @@ ordered by (deliver_at_s, arrival number), which gives every receiver the order 
 from __future__ import annotations
 
 import heapq
+import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -24,7 +25,7 @@ from netem.net import Netem
 from netem.reach import UNLIMITED, Reach
 from rolecast.sim.trace import Trace
 from wire.body import Observation
-from wire.messages import PeerMessage
+from wire.messages import BROADCAST, PeerMessage, State
 
 
 @dataclass
@@ -36,6 +37,21 @@ class BenchResult:
     sim_time_s: float
     completed: bool
     counters: dict[str, int] = field(default_factory=dict)
+
+
+def _dest(msg: PeerMessage) -> int:
+    """Whom a message is for: an ``Event`` or ``Ack`` names its robot (or BROADCAST), a
+    ``State`` is for everyone."""
+    return BROADCAST if isinstance(msg, State) else msg.dest
+
+
+def _reads(msg: PeerMessage, robot: int) -> bool:
+    """Whether `robot`'s engine reads msg at all: an engine drops, unread, an ``Event`` or an
+    ``Ack`` for another robot (``RoleEngine._receive``), so the bench leaves such copies out
+    of its inbox. Each is still carried, drawn for and counted by its link (and in
+    ``deliveries``), so every outcome is the same."""
+    dest = _dest(msg)
+    return dest in (BROADCAST, robot)
 
 
 class Bench:
@@ -97,16 +113,21 @@ class Bench:
         delayed, inbox = self._delayed, self._inbox
         while delayed and delayed[0][0] <= now_s:
             _, _, dst, msg = heapq.heappop(delayed)
-            inbox[dst].append(msg)
+            if _reads(msg, dst):
+                inbox[dst].append(msg)
             self.deliveries += 1
 
     def _publish(self, result: StepResult, now_s: float) -> None:
         inbox, receive_many, receivers = self._inbox, self.netem.receive_many, self.reach.receivers
         for msg in result.outbox:
             at_once, later = receive_many(now_s, msg, receivers(msg.sender))
-            for dst in at_once:  # due at once: before any delayed copy still queued
-                inbox[dst].append(msg)
             self.deliveries += len(at_once)
+            dest = _dest(msg)
+            if dest == BROADCAST:
+                for dst in at_once:  # due at once: before any delayed copy still queued
+                    inbox[dst].append(msg)
+            elif dest in inbox:  # to one robot: only its copies are read (see `_reads`)
+                inbox[dest].extend(itertools.repeat(msg, at_once.count(dest)))
             for dst, t_s in later:
                 self._arrivals += 1
                 heapq.heappush(self._delayed, (t_s, self._arrivals, dst, msg))

@@ -42,7 +42,9 @@ Without ``pause`` and ``netem`` a run is exactly as before.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import gc
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -126,22 +128,23 @@ def run(
             engine.lease_s = lease_s(deadline_s, period_s)
     pauses = _Pauses(pause, engines, kills, deadline_s) if pause else None
     hooked: Mapping[int, RoleEngine] = engines if kills is None else kills.hooked
-    while not world.done and world.t_s < limit_s:
-        last: dict[int, Command] = {} if kills is None else kills.due(world, bench)
-        if pauses is not None:
-            last.update(pauses.due(world.t_s, bench))
-        results = bench.step(obs, now_s=world.t_s)
-        if record_velocity:
-            _record_velocity(velocities, obs, bench)
-        if recorder is not None:
-            recorder.on_tick(world.snapshot(), results, bench, obs)
-        drops += _drops(obs)
-        binding.on_tick(world, hooked, obs)
-        commands = {r.command.sender: r.command for r in results}
-        if pauses is not None:
-            pauses.commanded(commands)
-        obs = world.step_to_sense({**commands, **last} if last else commands)
-        bench.reach.place(world.robot_ids, world.robot_xy())
+    with setup_frozen():  # the setup's objects are not walked by the collector
+        while not world.done and world.t_s < limit_s:
+            last: dict[int, Command] = {} if kills is None else kills.due(world, bench)
+            if pauses is not None:
+                last.update(pauses.due(world.t_s, bench))
+            results = bench.step(obs, now_s=world.t_s)
+            if record_velocity:
+                _record_velocity(velocities, obs, bench)
+            if recorder is not None:
+                recorder.on_tick(world.snapshot(), results, bench, obs)
+            drops += _drops(obs)
+            binding.on_tick(world, hooked, obs)
+            commands = {r.command.sender: r.command for r in results}
+            if pauses is not None:
+                pauses.commanded(commands)
+            obs = world.step_to_sense({**commands, **last} if last else commands)
+            bench.reach.place(world.robot_ids, world.robot_xy())
     drops += _drops(obs)
     if pauses is not None:
         pauses.resume_all(bench, world.t_s)
@@ -149,6 +152,18 @@ def run(
     if pauses is not None:
         summary["paused"] = pauses.report()
     return WorldRun(bench, world, summary, velocities)
+
+
+@contextmanager
+def setup_frozen() -> Iterator[None]:
+    """Within: the objects made so far (the world, the engines, the scenario) are left out of the
+    garbage collector's full passes, which would otherwise walk them again and again while a
+    run makes its trace (``gc.freeze``; they go back to the collector on leaving)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def setup(

@@ -761,17 +761,25 @@ def from_lost(view: View) -> bool:
     before it took this robot back: whatever it sent then, or was still in a mailbox, belongs
     to claims that have lapsed), or this robot's own claims have lapsed (`resuming`, `is_out`:
     then it reads only the rejoin handshake, ``back`` and ``welcome``, and losses)."""
+    if _reads_everyone(view):  # the common case, once per state: nobody lost, no epochs
+        return False
     if view.vars["out"] or resuming(view):
         return True
     lost, epochs = view.tuple_var("lost"), view.tuple_var("epochs")
-    if not lost and not epochs:
-        return False
     p = sender(view)
     row = row_of(epochs, p, 2)
     if row is not None:
         assert view.msg is not None
         return view.msg.t_s < row[1]
     return float(p) in lost
+
+
+@per_state  # every message heard asks it
+def _reads_everyone(view: View) -> bool:
+    """No message is dropped as from a lost peer: none is lost, no epoch began, this robot's
+    own claims stand (`from_lost` is False whoever sent the message)."""
+    v = view.vars
+    return not v["out"] and not resuming(view) and not v["lost"] and not v["epochs"]
 
 
 def leads(view: View) -> bool:
