@@ -625,7 +625,6 @@ def settled(view: View) -> bool:
     return role(view) == EXPLORE or view.now_s >= view.float_var("role_t") + cfg(view).settle_s
 
 
-@per_state  # every offer heard asks it: the answer changes only with the robot's state
 def _may_volunteer(view: View) -> bool:
     v = view.vars
     r = v["role"]
@@ -634,7 +633,14 @@ def _may_volunteer(view: View) -> bool:
     return v["claim_obj"] == NO_OBJECT and not vol_pending(view) and settled(view)
 
 
-_current_utility = per_state(current_utility)
+@per_state  # every offer heard asks it: the answer changes only with the robot's state
+def _bidder(view: View) -> tuple[float, float, float] | None:
+    """This robot's side of any bid it would make now: where it stands and μ of the role it
+    performs; None if it may not volunteer at all."""
+    if not _may_volunteer(view):
+        return None
+    pose = obs_of(view).pose
+    return pose[0], pose[1], current_utility(view)
 
 
 def hear_offer(view: View) -> Assign:
@@ -647,23 +653,29 @@ def hear_offer(view: View) -> Assign:
 
 
 def _answer_offer(view: View) -> Assign:
-    assert view.msg is not None
-    data, v = view.msg.data, view.vars
+    event = view.msg
+    assert event is not None
+    data, v = event.data, view.vars
     j, m = int(data["j"]), int(data["m"])
     if j == v["obj"]:
-        if view.msg.sender == v["leader"] and v["role"] != LEAD:
+        if event.sender == v["leader"] and v["role"] != LEAD:
             return {"missing": m}
         return {}
-    if m <= 0 or not _may_volunteer(view):
+    if m <= 0:
         return {}
+    bidder = _bidder(view)
+    if bidder is None:
+        return {}
+    px, py, mu_now = bidder
     x, y = float(data["x"]), float(data["y"])
-    d, reach_m = distance_to(view, x, y), recruit_reach_m(cfg(view), j)
+    c = cfg(view)
+    d, reach_m = math.hypot(x - px, y - py), recruit_reach_m(c, j)  # as `distance_to`
     if d > reach_m:
         return _head_for(view, x, y, d - reach_m)
-    bid = utility(view, float(md(view, "v")), m - 1, d)
-    if bid - _current_utility(view) <= cfg(view).tau:
+    bid = utility(view, float(data["v"]), m - 1, d)
+    if bid - mu_now <= c.tau:
         return {}
-    return {"vol_obj": j, "vol_leader": sender(view), "vol_t": view.now_s, "vol_mu": bid}
+    return {"vol_obj": j, "vol_leader": event.sender, "vol_t": view.now_s, "vol_mu": bid}
 
 
 def _head_for(view: View, x: float, y: float, gap_m: float) -> Assign:
