@@ -243,6 +243,23 @@ def test_bench_world_prints_its_figures_as_json() -> None:
     assert figures["rtf"] > 0 and figures["steps_per_s"] > 0 and figures["cores"] >= 1
 
 
+def test_bench_world_runs_a_task_scene_for_real_and_times_pymunk_inside_it() -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from rolecast.cli.app import app
+
+    args = ["bench", "world", "--json", "--seconds", "5", "--repeat", "1"]
+    args += ["--scenario", str(SCENARIOS / "manipulation" / "turning-box.toml")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.stderr
+    figures = json.loads(result.stdout)
+    assert figures["robots"] == 2 and figures["grasps"] == 2  # both arms latched: a real run
+    assert figures["steps"] == 500 and figures["observations"] == 100
+    assert 0 < figures["pymunk_us_per_step"] < figures["world_us_per_step"]
+
+
 def test_a_crowd_is_reported_nearest_first_up_to_the_message_limit() -> None:
     from wire.body import SEEN_MAX
 

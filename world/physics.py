@@ -71,6 +71,7 @@ _FIELDS = (
 )
 
 Vec = tuple[float, float]
+Space = pymunk.Space  # for the world's benchmark hook (`WorldSim.space`)
 _PROBE = (11.0, 12.0, 13.0, 14.0, 15.0, 16.0)  # x, y, theta, vx, vy, omega: all distinct
 
 

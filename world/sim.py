@@ -58,7 +58,7 @@ from wire.body import (
 )
 from world.drive import STOP, DriveLimits, SetPoint, limit_command, ramp
 from world.observe import Frame, ObjectInfo, Odometry, observations
-from world.physics import Physics
+from world.physics import Physics, Space
 from world.sensing import Sensor, in_rect
 from world.snapshot import Snapshot, WorldEvent
 from world.snapshot_build import SnapshotBuilder
@@ -192,6 +192,11 @@ class WorldSim:
         while not result:
             result = self.step()
         return result
+
+    @property
+    def space(self) -> Space:
+        """The pymunk space (for benchmarks, which time its step)."""
+        return self._physics.space
 
     def advance_physics_only(self, steps: int) -> None:
         """For benchmarks: advance the physics alone (no acting, sensing, arms or monitors)."""

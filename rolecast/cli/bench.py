@@ -36,9 +36,20 @@ def world(
     building observations) in the best of `repeat` windows, as timeit reports the best run:
     other load on the machine only ever slows a window down. The median window and the figure
     including the bench's own driver are printed beside it.
+
+    A scene with a task (e.g. a manipulation scene) is run for real instead, up to `seconds`
+    of sim time, `repeat` times: the world's step and pymunk's space.step inside it, per step,
+    from the fastest run, and their ratio.
     """
     from rolecast.perf import world as perf
+    from scenarios import load_scenario
 
+    # a task's run is placed by the run's seed, as `rolecast run` places it
+    sc = guard(lambda: load_scenario(scenario))
+    if perf.has_task(sc):
+        result = perf.measure_run(sc, scenario, seed, seconds, repeat)
+        typer.echo(json.dumps(result) if as_json else perf.report_run(result))
+        return
     result = perf.measure(load_or_exit(scenario, seed), scenario, seed, seconds, repeat)
     typer.echo(json.dumps(result) if as_json else perf.report(result))
 
