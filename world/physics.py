@@ -35,6 +35,14 @@ when a spring is attached); robots never sleep, being jointed to kinematic bodie
 read for all bodies at once with `pymunk.batch`, by name: where each field sits in a batch
 record is probed once on a body of known state (`batch_columns`), because releases pack the
 fields in different orders (7.3 position before angle, 7.4 angle before position).
+
+The few bodies touched every step (the arms' ends checked for overload, the control bodies of
+ramping robots, the unicycles re-aimed every substep) are read and set through chipmunk's own
+functions (`pymunk._chipmunk.lib`, which pymunk's properties call) on each body's C pointer:
+pymunk's ``position`` builds a Vec2d per read, and its setters check their argument, which
+costs more than the call itself. A control body's velocity or angular velocity is set only
+when the set point's value is a new one: setting a kinematic body to the value it has changes
+nothing in chipmunk (it wakes dynamic bodies only).
 """
 
 from __future__ import annotations
@@ -45,6 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import lib as _chipmunk
 
 from scenarios.geometry import bounding_radius, box_vertices, counter_clockwise
 from scenarios.schema import (
@@ -92,10 +101,21 @@ def batch_columns() -> tuple[int, ...]:
 
 _COLUMNS = batch_columns()
 _REORDER = None if tuple(range(6)) == _COLUMNS else np.array(_COLUMNS, dtype=np.intp)
-# Property setters called directly: they skip pymunk's per-attribute __setattr__ hook (3x faster
-# on the hot path of ramping and re-aiming set points).
-_set_velocity = vars(pymunk.Body)["velocity"].fset
-_set_angular_velocity = vars(pymunk.Body)["angular_velocity"].fset
+_get_position = _chipmunk.cpBodyGetPosition
+_get_angle = _chipmunk.cpBodyGetAngle
+_set_velocity = _chipmunk.cpBodySetVelocity
+_set_angular_velocity = _chipmunk.cpBodySetAngularVelocity
+
+
+Frame2d = tuple[float, float, float, float]  # x, y, cos(angle), sin(angle) of a body
+
+
+def _frame(body_c: object) -> Frame2d:
+    """A body's position and the cosine and sine of its angle, as chipmunk's transform has
+    them (cpvforangle: cos and sin of the angle)."""
+    p = _get_position(body_c)
+    angle = _get_angle(body_c)
+    return p.x, p.y, math.cos(angle), math.sin(angle)
 
 
 @dataclass(slots=True)
@@ -108,6 +128,11 @@ class RobotBody:
     radius_m: float
     limits: DriveLimits
     arm: Arm
+    body_c: object = None  # the bodies' chipmunk pointers (see the module docstring)
+    control_c: object = None
+
+    def __post_init__(self) -> None:
+        self.body_c, self.control_c = self.body._body, self.control._body
 
 
 @dataclass(slots=True)
@@ -122,6 +147,10 @@ class ObjectBody:
     radius_m: float  # bounding radius
     anchors: tuple[Vec, ...]
     retired: bool = False
+    body_c: object = None  # the body's chipmunk pointer
+
+    def __post_init__(self) -> None:
+        self.body_c = self.body._body
 
 
 @dataclass(slots=True)
@@ -169,7 +198,10 @@ class Physics:
         self.objects = [self._add_object(o) for o in sc.objects]
         self.grips: dict[int, Grip] = {}
         self._grip_cache: tuple[list[Grip], np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._unicycles: dict[int, tuple[pymunk.Body, pymunk.Body, float, float]] = {}
+        self._unicycles: dict[int, tuple[object, object, float, float]] = {}
+        n = len(self.robots)
+        self._omega_set: list[float | None] = [None] * n  # as last set on each control body
+        self._vel_set: list[tuple[float, float] | None] = [None] * n
         self._buffer = pymunk.batch.Buffer()
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
@@ -241,14 +273,23 @@ class Physics:
     # -- driving and stepping ---------------------------------------------------------------
 
     def set_setpoint(self, index: int, sp: SetPoint) -> None:
-        """Drive robot `index` towards set point `sp` (see `world.drive`)."""
+        """Drive robot `index` towards set point `sp` (see `world.drive`).
+
+        A value that is the very float last set (the ramp hands on its target's own floats) is
+        not set again; a value equal but not identical is (0.0 and -0.0 compare equal)."""
         robot = self.robots[index]
-        control = robot.control
-        _set_angular_velocity(control, sp[2])
+        control = robot.control_c
+        omega = sp[2]
+        if omega is not self._omega_set[index]:
+            _set_angular_velocity(control, omega)
+            self._omega_set[index] = omega
         if not robot.limits.unicycle:
-            _set_velocity(control, (sp[0], sp[1]))
+            vel, last = (sp[0], sp[1]), self._vel_set[index]
+            if last is None or vel[0] is not last[0] or vel[1] is not last[1]:
+                _set_velocity(control, vel)
+                self._vel_set[index] = vel
         elif sp[0] != 0.0:
-            self._unicycles[index] = (control, robot.body, sp[0], sp[2])
+            self._unicycles[index] = (control, robot.body_c, sp[0], omega)
         else:
             self._unicycles.pop(index, None)
             _set_velocity(control, (0.0, 0.0))
@@ -256,10 +297,10 @@ class Physics:
     def step(self, dt_s: float, substeps: int) -> None:
         """Advance the space by dt_s in `substeps` equal substeps."""
         h = dt_s / substeps
-        unicycles = list(self._unicycles.values())
+        unicycles = list(self._unicycles.values()) if self._unicycles else ()
         for _ in range(substeps):
             for control, body, v, omega in unicycles:
-                heading = body.angle + omega * h  # where the robot will point after the substep
+                heading = _get_angle(body) + omega * h  # the robot's heading after the substep
                 _set_velocity(control, (v * math.cos(heading), v * math.sin(heading)))
             self.space.step(h)
 
@@ -334,24 +375,33 @@ class Physics:
             self._grip_cache = table
         return self._grip_cache
 
-    def _deflection_sq(self, grip: Grip) -> float:
-        robot, obj = self.robots[grip.robot].body, self.objects[grip.obj].body
+    def _deflection_sq(self, grip: Grip, frames: dict[int, Frame2d]) -> float:
+        """The arm's squared deflection; `frames` caches each object's frame for the others
+        holding it."""
         if not grip.centred:
+            robot, obj = self.robots[grip.robot].body, self.objects[grip.obj].body
             d = obj.local_to_world(grip.anchor_local) - robot.local_to_world(grip.latch_local)
             return float(d.length_squared)
         # chipmunk's local_to_world of a body whose centre of gravity is its origin, in plain
         # floats (the same operations in the same order, so the same bits), without its objects
-        (rx, ry), (ox, oy) = robot.position, obj.position
-        ra, oa = robot.angle, obj.angle
+        rx, ry, rc, rs = _frame(self.robots[grip.robot].body_c)
+        of = frames.get(grip.obj)
+        if of is None:
+            of = frames[grip.obj] = _frame(self.objects[grip.obj].body_c)
+        ox, oy, oc, os_ = of
         (lx, ly), (ax, ay) = grip.latch_local, grip.anchor_local
-        rc, rs, oc, os_ = math.cos(ra), math.sin(ra), math.cos(oa), math.sin(oa)
         dx = (oc * ax + -os_ * ay + ox) - (rc * lx + -rs * ly + rx)
         dy = (os_ * ax + oc * ay + oy) - (rs * lx + rc * ly + ry)
         return dx**2 + dy**2  # as Vec2d.length_squared
 
     def _overloaded(self) -> list[Grip]:
         if len(self.grips) < VECTOR_GRIPS_MIN:  # a few: cheaper one by one
-            return [g for g in self.grips.values() if self._deflection_sq(g) > g.deflection_sq_max]
+            frames: dict[int, Frame2d] = {}
+            return [
+                g
+                for g in self.grips.values()
+                if self._deflection_sq(g, frames) > g.deflection_sq_max
+            ]
         grips, rows, points, limits = self._grip_table()
         s = self.read_state()[rows]
         c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
