@@ -74,8 +74,19 @@ def limit_command(u: SetPoint, lim: DriveLimits) -> SetPoint:
 
 def ramp(current: SetPoint, target: SetPoint, lim: DriveLimits, dt_s: float) -> SetPoint:
     """One step of the set point towards the target under the acceleration limits."""
-    dv_max = lim.accel_mps2_max * dt_s
-    omega = _toward(current[2], target[2], lim.alpha_radps2_max * dt_s)
+    return ramp_by(current, target, lim, lim.accel_mps2_max * dt_s, lim.alpha_radps2_max * dt_s)
+
+
+def ramp_by(
+    current: SetPoint, target: SetPoint, lim: DriveLimits, dv_max: float, domega_max: float
+) -> SetPoint:
+    """`ramp` with the step's limits given: dv_max = accel_mps2_max x dt, domega_max =
+    alpha_radps2_max x dt (the world computes them once per robot). Where the set point
+    reaches its target, the target's own floats are handed on (`Physics.set_setpoint` then
+    knows them for the values it has set)."""
+    w, w_target = current[2], target[2]
+    gap = w_target - w
+    omega = w_target if abs(gap) <= domega_max else w + math.copysign(domega_max, gap)
     if lim.unicycle:
         v = _toward(current[0], target[0], dv_max)
         return (v, 0.0, _turn_limited(v, omega, lim))

@@ -4,6 +4,10 @@ The world builds many observations per second from state it has just checked to 
 it fills the frozen message dataclasses directly instead of running their per-field validation
 (which guards what arrives from a network). `WorldSim(check_observations=True)` runs that
 validation on every observation, and the tests do.
+
+The messages are frozen, so equal ones may be one object: a robot seen by several robots in a
+tick is one `RobotSeen`, and an object is one `ObjectSeen` for as long as it lies where it lay
+(`SeenObjects`; most objects lie still, asleep, while robots look at them tick after tick).
 """
 
 from __future__ import annotations
@@ -88,7 +92,7 @@ class Frame:
     scan: Scan
     goal_seen: list[bool]
     goal: tuple[float, float, float, float] | None
-    obj_info: list[ObjectInfo]
+    objects: SeenObjects
     obj_xy: list[list[float]]
 
 
@@ -99,21 +103,29 @@ def _nearest(seen: list[int], points: Sequence[Sequence[float]], p: Sequence[flo
     ]
 
 
-class _Objects:
-    """The objects seen this tick, each made once (an object seen by several is shared)."""
+class SeenObjects:
+    """Each object's `ObjectSeen`, made once and kept while the object stays where it was: its
+    other fields never change (``delivered``: its centre in the goal). A coordinate of 0.0 is
+    never trusted to match (0.0 and -0.0 compare equal)."""
 
-    def __init__(self, f: Frame) -> None:
-        self._f = f
-        self._made: dict[int, ObjectSeen] = {}
+    def __init__(
+        self, info: list[ObjectInfo], goal: tuple[float, float, float, float] | None
+    ) -> None:
+        self._info, self._goal = info, goal
+        self._made: list[tuple[float, float, ObjectSeen] | None] = [None] * len(info)
 
-    def seen(self, indices: list[int]) -> tuple[ObjectSeen, ...]:
+    def seen(self, indices: list[int], obj_xy: list[list[float]]) -> tuple[ObjectSeen, ...]:
+        """The objects of `indices`, at the positions `obj_xy` (by object index)."""
         made, result = self._made, []
         for j in indices:
-            item = made.get(j)
-            if item is None:
-                info, (x, y) = self._f.obj_info[j], self._f.obj_xy[j]
-                item = _object_seen(info.id, x, y, info.k, info.v, in_rect((x, y), self._f.goal))
-                made[j] = item
+            x, y = obj_xy[j]
+            last = made[j]
+            if last is not None and last[0] == x and last[1] == y and x and y:
+                result.append(last[2])
+                continue
+            info = self._info[j]
+            item = _object_seen(info.id, x, y, info.k, info.v, in_rect((x, y), self._goal))
+            made[j] = (x, y, item)
             result.append(item)
         return tuple(result)
 
@@ -121,12 +133,14 @@ class _Objects:
 def observations(f: Frame) -> dict[int, Observation]:
     """Every robot's observation, keyed by robot id (an object seen by several is shared).
 
-    One loop over the robots, its reads hoisted: the world builds one per robot per tick.
+    One loop over the robots, its reads hoisted: the world builds one per robot per tick. A
+    robot seen by several is one `RobotSeen`, made when first seen.
     """
-    objects = _Objects(f)
+    objects, obj_xy = f.objects, f.obj_xy
     ids, true_poses, seq, t_s, goal = f.robot_ids, f.true_poses, f.seq, f.t_s, f.goal
     poses = true_poses if f.poses is None else [tuple(p) for p in f.poses]
     robots_of, objects_of, hits_of = f.scan
+    robot_seen: list[RobotSeen | None] = [None] * len(ids)
     out: dict[int, Observation] = {}
     for i, (rid, pose, vel, arm, grasping, events, goal_seen) in enumerate(
         zip(ids, poses, f.vels, f.arms, f.grasping, f.events, f.goal_seen, strict=True)
@@ -149,14 +163,20 @@ def observations(f: Frame) -> dict[int, Observation]:
             _o_obstacles(obs, ())
         if objects_seen:
             if len(objects_seen) > SEEN_MAX:
-                objects_seen = _nearest(objects_seen, f.obj_xy, true_poses[i])
-            _o_objects(obs, objects.seen(objects_seen))
+                objects_seen = _nearest(objects_seen, obj_xy, true_poses[i])
+            _o_objects(obs, objects.seen(objects_seen, obj_xy))
         else:
             _o_objects(obs, ())
         if robots_seen:
             if len(robots_seen) > SEEN_MAX:
                 robots_seen = _nearest(robots_seen, true_poses, true_poses[i])
-            _o_robots(obs, tuple([_robot_seen(ids[j], true_poses[j]) for j in robots_seen]))
+            items = []
+            for j in robots_seen:
+                item = robot_seen[j]
+                if item is None:
+                    item = robot_seen[j] = _robot_seen(ids[j], true_poses[j])
+                items.append(item)
+            _o_robots(obs, tuple(items))
         else:
             _o_robots(obs, ())
         _o_goal(obs, goal if goal_seen else None)

@@ -17,6 +17,16 @@ grows with the team rather than its square. Obstacles and walls are pruned by a 
 grid (`world.obstacles`), a lookup per robot; in a large team with few obstacles, by their
 bounding boxes, every robot against every box in one broadcast. Either way exact nearest points
 are computed only for the few that may be in range, and only those are touched in Python.
+
+In a small team (the dense case, with few obstacles) one broadcast does all of it (`sense`):
+every robot against every *target*, a box given by its corners. A robot or an object is a box
+of one point, an obstacle or wall its bounding box, the goal its rectangle. The distance from a
+robot p to a box is the gap ``clip(p, low, high) - p`` per axis, squared and summed: for a
+point box that is ``(t - p)² = (p - t)²`` bit for bit, and for a real box it is ``low - p`` or
+``high - p``, the very differences (up to sign) the separate tests took, so every threshold
+test gives the same answer as before. One table of thresholds per (robot, target) holds the
+bodies' ranges (folded masks included), the obstacles' box reach and the goal's range. Numpy's
+cost here is per call, not per element, so one pass of a dozen calls replaces three.
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ import numpy as np
 
 from scenarios.schema import Scenario
 from wire.body import WALL_ID_BASE
-from world.obstacles import ObstacleGrid, static_obstacles
+from world.obstacles import ObstacleGrid, StaticObstacle, static_obstacles
 
 __all__ = ["WALL_ID_BASE", "ObstacleHit", "Scan", "Sensor", "in_rect"]
 
@@ -58,6 +68,7 @@ class Sensor:
         n = len(range_m)
         self._n = n
         self._range_m = range_m
+        self._ranges: list[float] = range_m.tolist()
         pad = np.concatenate([np.zeros(n), obj_radius_m])
         self._pad = pad
         self._active = np.ones(len(pad), dtype=bool)
@@ -77,21 +88,58 @@ class Sensor:
             self._boxes = np.array([o.box for o in self._obstacles], dtype=float).reshape(-1, 4)
         self._box_reach2 = ((range_m + BOX_MARGIN_M) ** 2)[:, None]
         self._goal = None if sc.goal is None else (*sc.goal.min_m, *sc.goal.max_m)
+        targets = len(pad) + len(self._obstacles) + (self._goal is not None)
+        self._targets: _Targets | None = None
+        if self._dense and n * targets <= DENSE_PAIRS_MAX:
+            self._targets = _Targets(
+                self._thr2, self._obstacles, self._box_reach2, range_m, self._goal
+            )
 
     def retire(self, obj_index: int) -> None:
         """Stop reporting an object."""
         self._active[self._n + obj_index] = False
         if self._dense:
             self._thr2[:, self._n + obj_index] = -1.0
+        if self._targets is not None:
+            self._targets.thr2[:, self._n + obj_index] = -1.0
 
     def scan(self, xy: np.ndarray, obj_xy: np.ndarray) -> Scan:
         """Per robot: indices of robots seen, of objects seen, and obstacle/wall hits."""
-        robots, objects = self._bodies(xy, obj_xy)
-        return robots, objects, self._obstacle_hits(xy)
+        return self.sense(np.concatenate([xy, obj_xy]))[0]
 
-    def _bodies(self, xy: np.ndarray, obj_xy: np.ndarray) -> tuple[list[list[int]], ...]:
+    def sense(self, bodies_xy: np.ndarray) -> tuple[Scan, list[bool]]:
+        """`scan` and `goal_seen` at once, from the positions of the robots then the objects."""
+        xy = bodies_xy[: self._n]
+        if self._targets is None:
+            robots, objects = self._bodies(bodies_xy)
+            return (robots, objects, self._obstacle_hits(xy)), self.goal_seen(xy)
+        return self._sense_targets(self._targets, bodies_xy)
+
+    def _sense_targets(self, targets: _Targets, bodies_xy: np.ndarray) -> tuple[Scan, list[bool]]:
+        """One broadcast against every target (see the module docstring), then the hits sorted
+        out by kind: robots, objects, obstacles that may be in range, the goal."""
+        n, bodies, first_goal = self._n, len(bodies_xy), targets.first_goal
+        robots: list[list[int]] = [[] for _ in range(n)]
+        objects: list[list[int]] = [[] for _ in range(n)]
+        candidates: list[tuple[int, int]] = []
+        goal_seen = [False] * n
+        width = targets.width
+        for k in targets.hits(bodies_xy):
+            r, c = divmod(k, width)
+            if c < n:
+                robots[r].append(c)
+            elif c < bodies:
+                objects[r].append(c - n)
+            elif c < first_goal:
+                candidates.append((r, c - bodies))
+            else:
+                goal_seen[r] = True
+        hits = self._exact_hits(bodies_xy[:n].tolist(), candidates)
+        return (robots, objects, hits), goal_seen
+
+    def _bodies(self, targets: np.ndarray) -> tuple[list[list[int]], ...]:
         n = self._n
-        targets = np.concatenate([xy, obj_xy])
+        xy = targets[:n]
         if self._dense:
             d2 = (xy[:, 0:1] - targets[:, 0]) ** 2 + (xy[:, 1:2] - targets[:, 1]) ** 2
             rows, cols = np.nonzero(d2 <= self._thr2)
@@ -140,12 +188,18 @@ class Sensor:
         return rows[by_row], cols[by_row]
 
     def _obstacle_hits(self, xy: np.ndarray) -> list[list[ObstacleHit]]:
-        hits: list[list[ObstacleHit]] = [[] for _ in range(self._n)]
-        obstacles, ranges = self._obstacles, self._range_m.tolist()
-        if not obstacles:
-            return hits
+        if not self._obstacles:
+            return [[] for _ in range(self._n)]
         points = xy.tolist()
-        for r, k in self._obstacle_candidates(xy, points):
+        return self._exact_hits(points, self._obstacle_candidates(xy, points))
+
+    def _exact_hits(
+        self, points: list[list[float]], candidates: Iterable[tuple[int, int]]
+    ) -> list[list[ObstacleHit]]:
+        """Per robot, the candidate obstacles whose exact nearest point is within range."""
+        hits: list[list[ObstacleHit]] = [[] for _ in range(self._n)]
+        obstacles, ranges = self._obstacles, self._ranges
+        for r, k in candidates:
             px, py = points[r]
             obstacle = obstacles[k]
             qx, qy = obstacle.nearest(px, py)
@@ -181,6 +235,46 @@ class Sensor:
         dy = np.maximum(np.maximum(g[1] - xy[:, 1], xy[:, 1] - g[3]), 0.0)
         seen: list[bool] = (dx * dx + dy * dy <= self._range_m**2).tolist()
         return seen
+
+
+class _Targets:
+    """The boxes of a small team's one broadcast (see the module docstring): columns are the
+    robots and objects (boxes of one point, filled in on every call), the obstacles' bounding
+    boxes, then the goal; ``thr2`` is the squared reach of each (robot, target) pair."""
+
+    def __init__(
+        self,
+        body_thr2: np.ndarray,
+        obstacles: list[StaticObstacle],
+        box_reach2: np.ndarray,
+        range_m: np.ndarray,
+        goal: tuple[float, float, float, float] | None,
+    ) -> None:
+        bodies = body_thr2.shape[1]
+        boxes = [o.box for o in obstacles] + ([] if goal is None else [goal])
+        corners = np.array(boxes, dtype=float).reshape(-1, 4).T  # x_min, y_min, x_max, y_max
+        self.width = bodies + len(boxes)
+        self.first_goal = bodies + len(obstacles)  # the goal's column, if it has one
+        self.low = np.zeros((2, self.width))  # rows: x, y
+        self.high = np.zeros((2, self.width))
+        self.low[:, bodies:], self.high[:, bodies:] = corners[:2], corners[2:]
+        reach2 = [body_thr2, np.repeat(box_reach2, len(obstacles), axis=1)]
+        if goal is not None:  # as goal_seen tests it: the range itself, squared
+            reach2.append((range_m**2)[:, None])
+        self.thr2 = np.concatenate(reach2, axis=1)
+
+    def hits(self, bodies_xy: np.ndarray) -> list[int]:
+        """Flat indices (robot x width + target) of the pairs within reach, in order."""
+        n = self.thr2.shape[0]
+        axes = bodies_xy.T
+        self.low[:, : len(bodies_xy)] = axes
+        self.high[:, : len(bodies_xy)] = axes
+        x, y = axes[0, :n, None], axes[1, :n, None]
+        dx = np.minimum(np.maximum(x, self.low[0]), self.high[0]) - x
+        dy = np.minimum(np.maximum(y, self.low[1]), self.high[1]) - y
+        near = dx * dx + dy * dy <= self.thr2
+        found: list[int] = near.ravel().nonzero()[0].tolist()
+        return found
 
 
 def in_rect(p: Point, rect: tuple[float, float, float, float] | None) -> bool:

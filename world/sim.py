@@ -56,8 +56,8 @@ from wire.body import (
     Observation,
     body_event,
 )
-from world.drive import STOP, DriveLimits, SetPoint, limit_command, ramp
-from world.observe import Frame, ObjectInfo, Odometry, observations
+from world.drive import STOP, DriveLimits, SetPoint, limit_command, ramp_by
+from world.observe import Frame, ObjectInfo, Odometry, SeenObjects, observations
 from world.physics import Physics, Space
 from world.sensing import Sensor, in_rect
 from world.snapshot import Snapshot, WorldEvent
@@ -110,10 +110,17 @@ class WorldSim:
         self._goal = None if sc.goal is None else (*sc.goal.min_m, *sc.goal.max_m)
         types = [sc.robot_type(r) for r in sc.robots]
         self._limits = [DriveLimits.of(t) for t in types]
+        dt_s = sc.dt_s  # each robot's ramp step: the most its set point moves in one step
+        self._ramp_by = [
+            (lim.accel_mps2_max * dt_s, lim.alpha_radps2_max * dt_s) for lim in self._limits
+        ]
+        self._dt_s, self._substeps, self._sense_every = dt_s, sc.substeps, sc.sense_every_steps
+        self._timeout_s = sc.duration_s_max - 1e-9  # a run ends once t_s reaches it
         range_m = np.array([t.sensing_radius_m for t in types], dtype=float)
         obj_r = np.array([o.radius_m for o in self._physics.objects], dtype=float)
         self._sensor = Sensor(sc, range_m, obj_r)
-        self._obj_info = [ObjectInfo(o.id, o.k, o.v) for o in sc.objects]
+        obj_info = [ObjectInfo(o.id, o.k, o.v) for o in sc.objects]
+        self._objects_seen = SeenObjects(obj_info, self._goal)
         self._odometry = _odometry(types, seed)
         self._snapshots = SnapshotBuilder(sc, self._physics)
         self._reset_state(len(self.robot_ids))
@@ -129,6 +136,7 @@ class WorldSim:
         self._pending_any = False
         self._obs_seq = 0
         self._steps = 0
+        self._state_step, self._state_now = -1, np.zeros((0, 6))  # `_state`'s read, its step
         self._events_step: list[WorldEvent] = []
         self._event_log: list[WorldEvent] = []
         self._monitors: list[Monitor] = []
@@ -165,20 +173,22 @@ class WorldSim:
 
     def step(self, commands: Mapping[int, Command] = NO_COMMANDS) -> dict[int, Observation]:
         """Advance one dt_s; the observations of this step (empty unless a sensing step)."""
-        self._events_step = []
+        if self._events_step:
+            self._events_step = []
         for rid, command in commands.items():
             self._apply(rid, command)
         if self._ramping:
             self._ramp()
-        self._physics.step(self.scenario.dt_s, self.scenario.substeps)
+        physics = self._physics
+        physics.step(self._dt_s, self._substeps)
         self._steps += 1
-        if self._physics.grips:
-            for grip in self._physics.break_overloaded():
+        if physics.grips:
+            for grip in physics.break_overloaded():
                 self._dropped[grip.robot] = self.object_ids[grip.obj]
                 self._event(grip.robot, EVENT_GRASP_BROKEN, grip.obj)
-        if self.end_reason is None and self.t_s >= self.scenario.duration_s_max - 1e-9:
+        if self.end_reason is None and self._steps * self._dt_s >= self._timeout_s:
             self.end_reason = TIMEOUT
-        if self._steps % self.scenario.sense_every_steps:
+        if self._steps % self._sense_every:
             return {}
         result = self.observe()
         self._run_monitors()
@@ -218,12 +228,18 @@ class WorldSim:
         self._grasp_request(i, command.grasp)
 
     def _ramp(self) -> None:
-        dt_s = self.scenario.dt_s
+        set_setpoint, current_of, target_of = (
+            self._physics.set_setpoint,
+            self._current,
+            self._target,
+        )
         for i in list(self._ramping):
-            current = ramp(self._current[i], self._target[i], self._limits[i], dt_s)
-            self._current[i] = current
-            self._physics.set_setpoint(i, current)
-            if current == self._target[i]:
+            target = target_of[i]
+            dv_max, domega_max = self._ramp_by[i]
+            current = ramp_by(current_of[i], target, self._limits[i], dv_max, domega_max)
+            current_of[i] = current
+            set_setpoint(i, current)
+            if current == target:
                 del self._ramping[i]
 
     def _holding(self, i: int) -> int:
@@ -265,10 +281,18 @@ class WorldSim:
     # -- sensing ----------------------------------------------------------------------------
 
     def _state(self) -> np.ndarray:
+        """Every body's state (rows: robots then objects), checked finite, angles wrapped.
+
+        Read once per step and kept until the next: only a step moves the bodies, so what the
+        observations, the monitors and a snapshot ask in one step is one read. Nobody writes
+        into it."""
+        if self._state_step == self._steps:
+            return self._state_now
         state = self._physics.read_state()
         if not np.isfinite(state).all():
             raise WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
         state[:, 2] = (state[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        self._state_step, self._state_now = self._steps, state
         return state
 
     def _in_goal(self, obj_xy: list[list[float]]) -> list[bool]:
@@ -280,6 +304,7 @@ class WorldSim:
         state = self._state()
         xy, obj_xy = state[:n, :2], state[n:, :2]
         self._sensed_xy = xy
+        scan, goal_seen = self._sensor.sense(state[:, :2])
         true_poses = list(map(tuple, state[:n, :3].tolist()))
         reported = self._odometry.reported(state[:n, :3])
         arms, grasping, events = self._body_lists(n)
@@ -294,10 +319,10 @@ class WorldSim:
             grasping=grasping,
             events=events,
             seq=self._obs_seq,
-            scan=self._sensor.scan(xy, obj_xy),
-            goal_seen=self._sensor.goal_seen(xy),
+            scan=scan,
+            goal_seen=goal_seen,
             goal=self._goal,
-            obj_info=self._obj_info,
+            objects=self._objects_seen,
             obj_xy=obj_xy.tolist(),
         )
         result = observations(frame)
