@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from wire.body import SEEN_MAX, ObjectSeen, Observation, ObstacleSeen, RobotSeen
-from world.sensing import Scan, in_rect
+from world.sensing import ObstacleHit, Scan, in_rect
 
 WORLD_SENDER = 0
 
@@ -58,13 +58,17 @@ def _object_seen(ident: int, x: float, y: float, k: int, v: float, delivered: bo
     return seen
 
 
-def _obstacle_seen(ident: int, x: float, y: float, distance_m: float) -> ObstacleSeen:
-    seen: ObstacleSeen = _new(ObstacleSeen)
-    _ob_id(seen, ident)
-    _ob_x(seen, x)
-    _ob_y(seen, y)
-    _ob_d(seen, distance_m)
-    return seen
+def _obstacles_seen(hits: list[ObstacleHit]) -> tuple[ObstacleSeen, ...]:
+    """One robot's obstacle hits as messages (one call for all of them)."""
+    result = []
+    for ident, x, y, distance_m in hits:
+        seen: ObstacleSeen = _new(ObstacleSeen)
+        _ob_id(seen, ident)
+        _ob_x(seen, x)
+        _ob_y(seen, y)
+        _ob_d(seen, distance_m)
+        result.append(seen)
+    return tuple(result)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -158,7 +162,7 @@ def observations(f: Frame) -> dict[int, Observation]:
         if hits:
             if len(hits) > SEEN_MAX:
                 hits = sorted(hits, key=lambda hit: hit[3])[:SEEN_MAX]
-            _o_obstacles(obs, tuple([_obstacle_seen(*hit) for hit in hits]))
+            _o_obstacles(obs, _obstacles_seen(hits))
         else:
             _o_obstacles(obs, ())
         if objects_seen:

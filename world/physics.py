@@ -100,7 +100,6 @@ def batch_columns() -> tuple[int, ...]:
 
 
 _COLUMNS = batch_columns()
-_REORDER = None if tuple(range(6)) == _COLUMNS else np.array(_COLUMNS, dtype=np.intp)
 _get_position = _chipmunk.cpBodyGetPosition
 _get_angle = _chipmunk.cpBodyGetAngle
 _set_velocity = _chipmunk.cpBodySetVelocity
@@ -206,7 +205,7 @@ class Physics:
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
         self._seen_ids = b""  # the body ids of the latest read, in pymunk's order
-        self._rows = np.zeros(0, dtype=np.intp)
+        self._take = np.zeros(0, dtype=np.intp)  # where each wanted value sits in a read
 
     # -- building ---------------------------------------------------------------------------
 
@@ -311,14 +310,14 @@ class Physics:
         self._buffer.clear()
         pymunk.batch.get_space_bodies(self.space, _FIELDS, self._buffer)
         id_bytes = self._buffer.int_buf()
-        values = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 6)
+        values = np.frombuffer(self._buffer.float_buf(), dtype=np.float64)
         if id_bytes != self._seen_ids:  # the order changes when bodies sleep
             self._seen_ids = bytes(id_bytes)
             ids = np.frombuffer(self._seen_ids, dtype=np.uintp)
             order = np.argsort(ids, kind="stable")
-            self._rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
-        rows = values[self._rows]
-        return rows if _REORDER is None else rows[:, _REORDER]
+            rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
+            self._take = (rows[:, None] * 6 + np.array(_COLUMNS)).ravel()  # rows, fields in order
+        return values.take(self._take).reshape(-1, 6)
 
     # -- arms -------------------------------------------------------------------------------
 

@@ -255,9 +255,9 @@ class _Targets:
         corners = np.array(boxes, dtype=float).reshape(-1, 4).T  # x_min, y_min, x_max, y_max
         self.width = bodies + len(boxes)
         self.first_goal = bodies + len(obstacles)  # the goal's column, if it has one
-        self.low = np.zeros((2, self.width))  # rows: x, y
-        self.high = np.zeros((2, self.width))
-        self.low[:, bodies:], self.high[:, bodies:] = corners[:2], corners[2:]
+        self.low = np.zeros((2, 1, self.width))  # axes x, y; one row against every robot
+        self.high = np.zeros((2, 1, self.width))
+        self.low[:, 0, bodies:], self.high[:, 0, bodies:] = corners[:2], corners[2:]
         reach2 = [body_thr2, np.repeat(box_reach2, len(obstacles), axis=1)]
         if goal is not None:  # as goal_seen tests it: the range itself, squared
             reach2.append((range_m**2)[:, None])
@@ -267,12 +267,12 @@ class _Targets:
         """Flat indices (robot x width + target) of the pairs within reach, in order."""
         n = self.thr2.shape[0]
         axes = bodies_xy.T
-        self.low[:, : len(bodies_xy)] = axes
-        self.high[:, : len(bodies_xy)] = axes
-        x, y = axes[0, :n, None], axes[1, :n, None]
-        dx = np.minimum(np.maximum(x, self.low[0]), self.high[0]) - x
-        dy = np.minimum(np.maximum(y, self.low[1]), self.high[1]) - y
-        near = dx * dx + dy * dy <= self.thr2
+        self.low[:, 0, : len(bodies_xy)] = axes
+        self.high[:, 0, : len(bodies_xy)] = axes
+        p = axes[:, :n, None]  # both axes at once: each call does x and y
+        gap = np.minimum(np.maximum(p, self.low), self.high) - p
+        gap *= gap
+        near = gap[0] + gap[1] <= self.thr2
         found: list[int] = near.ravel().nonzero()[0].tolist()
         return found
 

@@ -68,6 +68,7 @@ ArmTuple = tuple[float, float, float, float]
 NO_ARM: ArmTuple = (0.0, 0.0, 0.0, 0.0)
 ODOMETRY_STREAM = 0x4F44  # child-seed tag of the odometry noise generator
 TIMEOUT = "timeout"
+TWO_PI = 2 * np.pi
 
 
 class WorldError(RuntimeError):
@@ -291,7 +292,10 @@ class WorldSim:
         state = self._physics.read_state()
         if not np.isfinite(state).all():
             raise WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
-        state[:, 2] = (state[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        theta = state[:, 2]  # wrapped to [-pi, pi): (theta + pi) % 2 pi - pi, in place
+        np.subtract(
+            np.remainder(np.add(theta, np.pi, out=theta), TWO_PI, out=theta), np.pi, out=theta
+        )
         self._state_step, self._state_now = self._steps, state
         return state
 
