@@ -49,10 +49,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _chipmunk
 
 from scenarios.geometry import bounding_radius, box_vertices, counter_clockwise
@@ -100,21 +102,20 @@ def batch_columns() -> tuple[int, ...]:
 
 
 _COLUMNS = batch_columns()
-_get_position = _chipmunk.cpBodyGetPosition
 _get_angle = _chipmunk.cpBodyGetAngle
+_get_angular_velocity = _chipmunk.cpBodyGetAngularVelocity
+_local_to_world = _chipmunk.cpBodyLocalToWorld
+_velocity_at = _chipmunk.cpBodyGetVelocityAtWorldPoint
+CVec = Any  # a chipmunk cpVect (cffi): fields x and y
+
+
+def _vector(xy: Vec) -> CVec:
+    """A chipmunk vector of (x, y), for the calls above."""
+    return _ffi.new("cpVect *", xy)[0]
+
+
 _set_velocity = _chipmunk.cpBodySetVelocity
 _set_angular_velocity = _chipmunk.cpBodySetAngularVelocity
-
-
-Frame2d = tuple[float, float, float, float]  # x, y, cos(angle), sin(angle) of a body
-
-
-def _frame(body_c: object) -> Frame2d:
-    """A body's position and the cosine and sine of its angle, as chipmunk's transform has
-    them (cpvforangle: cos and sin of the angle)."""
-    p = _get_position(body_c)
-    angle = _get_angle(body_c)
-    return p.x, p.y, math.cos(angle), math.sin(angle)
 
 
 @dataclass(slots=True)
@@ -162,7 +163,10 @@ class Grip:
     latch_local: Vec
     anchor_local: Vec
     deflection_sq_max: float
-    centred: bool = False  # both bodies' centres of gravity at their origins (`_deflection_sq`)
+    robot_c: object = None  # the two bodies' chipmunk pointers
+    obj_c: object = None
+    latch_c: object = None  # the two local points as chipmunk vectors, made once
+    anchor_c: object = None
 
 
 def _ground_joints(
@@ -199,8 +203,7 @@ class Physics:
         self._grip_cache: tuple[list[Grip], np.ndarray, np.ndarray, np.ndarray] | None = None
         self._unicycles: dict[int, tuple[object, object, float, float]] = {}
         n = len(self.robots)
-        self._omega_set: list[float | None] = [None] * n  # as last set on each control body
-        self._vel_set: list[tuple[float, float] | None] = [None] * n
+        self._last_set: list[tuple[float | None, ...]] = [(None, None, None)] * n  # set points
         self._buffer = pymunk.batch.Buffer()
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
@@ -278,15 +281,13 @@ class Physics:
         not set again; a value equal but not identical is (0.0 and -0.0 compare equal)."""
         robot = self.robots[index]
         control = robot.control_c
-        omega = sp[2]
-        if omega is not self._omega_set[index]:
+        omega, last = sp[2], self._last_set[index]
+        self._last_set[index] = sp
+        if omega is not last[2]:
             _set_angular_velocity(control, omega)
-            self._omega_set[index] = omega
         if not robot.limits.unicycle:
-            vel, last = (sp[0], sp[1]), self._vel_set[index]
-            if last is None or vel[0] is not last[0] or vel[1] is not last[1]:
-                _set_velocity(control, vel)
-                self._vel_set[index] = vel
+            if sp[0] is not last[0] or sp[1] is not last[1]:
+                _set_velocity(control, (sp[0], sp[1]))
         elif sp[0] != 0.0:
             self._unicycles[index] = (control, robot.body_c, sp[0], omega)
         else:
@@ -346,8 +347,9 @@ class Physics:
         self.space.add(spring)
         latch_xy, anchor_xy = (latch.x, latch.y), (anchor_local.x, anchor_local.y)
         limit_sq = arm.deflection_m_max**2
-        centred = robot.body.center_of_gravity == (0, 0) == obj.body.center_of_gravity
-        grip = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq, centred)
+        grip = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq)
+        grip.robot_c, grip.obj_c = robot.body_c, obj.body_c
+        grip.latch_c, grip.anchor_c = _vector(latch_xy), _vector(anchor_xy)
         self.grips[index] = grip
         self._grip_cache = None
         return True
@@ -374,33 +376,24 @@ class Physics:
             self._grip_cache = table
         return self._grip_cache
 
-    def _deflection_sq(self, grip: Grip, frames: dict[int, Frame2d]) -> float:
-        """The arm's squared deflection; `frames` caches each object's frame for the others
-        holding it."""
-        if not grip.centred:
-            robot, obj = self.robots[grip.robot].body, self.objects[grip.obj].body
-            d = obj.local_to_world(grip.anchor_local) - robot.local_to_world(grip.latch_local)
-            return float(d.length_squared)
-        # chipmunk's local_to_world of a body whose centre of gravity is its origin, in plain
-        # floats (the same operations in the same order, so the same bits), without its objects
-        rx, ry, rc, rs = _frame(self.robots[grip.robot].body_c)
-        of = frames.get(grip.obj)
-        if of is None:
-            of = frames[grip.obj] = _frame(self.objects[grip.obj].body_c)
-        ox, oy, oc, os_ = of
-        (lx, ly), (ax, ay) = grip.latch_local, grip.anchor_local
-        dx = (oc * ax + -os_ * ay + ox) - (rc * lx + -rs * ly + rx)
-        dy = (os_ * ax + oc * ay + oy) - (rs * lx + rc * ly + ry)
-        return dx**2 + dy**2  # as Vec2d.length_squared
+    @staticmethod
+    def _arm_ends(grip: Grip) -> tuple[CVec, CVec]:
+        """World positions of the grip's latch point and anchor, as chipmunk computes them
+        (`Body.local_to_world`)."""
+        return _local_to_world(grip.robot_c, grip.latch_c), _local_to_world(
+            grip.obj_c, grip.anchor_c
+        )
 
     def _overloaded(self) -> list[Grip]:
         if len(self.grips) < VECTOR_GRIPS_MIN:  # a few: cheaper one by one
-            frames: dict[int, Frame2d] = {}
-            return [
-                g
-                for g in self.grips.values()
-                if self._deflection_sq(g, frames) > g.deflection_sq_max
-            ]
+            broken = []
+            for grip in self.grips.values():  # as _arm_ends, inlined: it runs every step
+                latch = _local_to_world(grip.robot_c, grip.latch_c)
+                anchor = _local_to_world(grip.obj_c, grip.anchor_c)
+                dx, dy = anchor.x - latch.x, anchor.y - latch.y
+                if dx**2 + dy**2 > grip.deflection_sq_max:  # as Vec2d.length_squared
+                    broken.append(grip)
+            return broken
         grips, rows, points, limits = self._grip_table()
         s = self.read_state()[rows]
         c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
@@ -418,24 +411,29 @@ class Physics:
         return broken
 
     def arm_state(self, index: int) -> tuple[float, float, float, float]:
-        """Deflection (dx_m, dy_m) in the robot's frame and its rate; zeros when not grasping."""
+        """Deflection (dx_m, dy_m) in the robot's frame and its rate; zeros when not grasping.
+
+        Chipmunk's own calls for the points and their velocities, and in plain floats what
+        pymunk's Vec2d does with them (``(anchor - latch).rotated(-robot.angle)``): the same
+        operations in the same order, so the same bits, without a Vec2d per step of it."""
         grip = self.grips.get(index)
         if grip is None:
             return (0.0, 0.0, 0.0, 0.0)
-        robot, obj = self.robots[index].body, self.objects[grip.obj].body
-        latch = robot.local_to_world(grip.latch_local)
-        anchor = obj.local_to_world(grip.anchor_local)
-        d = (anchor - latch).rotated(-robot.angle)
-        rate_world = obj.velocity_at_world_point(anchor) - robot.velocity_at_world_point(latch)
-        rate = rate_world.rotated(-robot.angle)
-        omega = robot.angular_velocity  # d/dt of R(-theta) d_world adds -omega x d
-        return (d.x, d.y, rate.x + omega * d.y, rate.y - omega * d.x)
+        latch, anchor = self._arm_ends(grip)
+        turn = -_get_angle(grip.robot_c)
+        cos, sin = math.cos(turn), math.sin(turn)
+        x, y = anchor.x - latch.x, anchor.y - latch.y
+        dx, dy = x * cos - y * sin, x * sin + y * cos
+        v_anchor = _velocity_at(grip.obj_c, anchor)
+        v_latch = _velocity_at(grip.robot_c, latch)
+        x, y = v_anchor.x - v_latch.x, v_anchor.y - v_latch.y
+        rate_x, rate_y = x * cos - y * sin, x * sin + y * cos
+        omega = _get_angular_velocity(grip.robot_c)  # d/dt of R(-theta) d_world adds -omega x d
+        return (dx, dy, rate_x + omega * dy, rate_y - omega * dx)
 
     def arm_points(self, index: int) -> tuple[Vec, Vec]:
         """World positions of robot `index`'s latch point and the anchor it holds."""
-        grip = self.grips[index]
-        latch = self.robots[index].body.local_to_world(grip.latch_local)
-        anchor = self.objects[grip.obj].body.local_to_world(grip.anchor_local)
+        latch, anchor = self._arm_ends(self.grips[index])
         return (latch.x, latch.y), (anchor.x, anchor.y)
 
     def retire_robot(self, index: int) -> None:

@@ -134,6 +134,8 @@ class Sensor:
                 candidates.append((r, c - bodies))
             else:
                 goal_seen[r] = True
+        if not candidates:
+            return (robots, objects, [[] for _ in range(n)]), goal_seen
         hits = self._exact_hits(bodies_xy[:n].tolist(), candidates)
         return (robots, objects, hits), goal_seen
 

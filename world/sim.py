@@ -113,7 +113,7 @@ class WorldSim:
         self._limits = [DriveLimits.of(t) for t in types]
         dt_s = sc.dt_s  # each robot's ramp step: the most its set point moves in one step
         self._ramp_by = [
-            (lim.accel_mps2_max * dt_s, lim.alpha_radps2_max * dt_s) for lim in self._limits
+            (lim, lim.accel_mps2_max * dt_s, lim.alpha_radps2_max * dt_s) for lim in self._limits
         ]
         self._dt_s, self._substeps, self._sense_every = dt_s, sc.substeps, sc.sense_every_steps
         self._timeout_s = sc.duration_s_max - 1e-9  # a run ends once t_s reaches it
@@ -229,19 +229,20 @@ class WorldSim:
         self._grasp_request(i, command.grasp)
 
     def _ramp(self) -> None:
+        """One ramp step of every robot whose set point is not yet at its target."""
         set_setpoint, current_of, target_of = (
             self._physics.set_setpoint,
             self._current,
             self._target,
         )
-        for i in list(self._ramping):
+        ramp_of, ramping = self._ramp_by, self._ramping
+        for i in list(ramping):
             target = target_of[i]
-            dv_max, domega_max = self._ramp_by[i]
-            current = ramp_by(current_of[i], target, self._limits[i], dv_max, domega_max)
-            current_of[i] = current
+            lim, dv_max, domega_max = ramp_of[i]
+            current = current_of[i] = ramp_by(current_of[i], target, lim, dv_max, domega_max)
             set_setpoint(i, current)
             if current == target:
-                del self._ramping[i]
+                del ramping[i]
 
     def _holding(self, i: int) -> int:
         grip = self._physics.grips.get(i)
