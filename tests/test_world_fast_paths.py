@@ -126,3 +126,43 @@ def test_the_state_is_read_once_per_step_and_anew_after_it() -> None:
     assert after is not before and after[0, 0] > before[0, 0]
     body = sim._physics.robots[0].body
     assert (after[0, 0], after[0, 1]) == tuple(body.position)
+
+
+def test_a_few_bodies_state_read_one_by_one_is_the_batchs_to_the_bit() -> None:
+    sc = load_scenario(SCENARIOS / "manipulation" / "leadership-resign.toml")
+    world, binding, engines, bench = setup(sc, RunOptions(seed=1))
+    assert world._physics.few_bodies
+    obs = world.observe()
+    for _ in range(300):
+        results = bench.step(obs, now_s=world.t_s)
+        binding.on_tick(world, engines, obs)
+        obs = world.step_to_sense({r.command.sender: r.command for r in results})
+        batch = world._physics.read_state()
+        batch[:, 2] = (batch[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        few = world._few_state()
+        assert few.tobytes() == batch.tobytes()  # every bit, signed zeros too
+    assert np.abs(few[:, 2]).max() > 0.1 and np.abs(few[:, 3:]).max() > 0.01  # turned, moving
+
+
+def test_a_few_pairs_in_plain_floats_are_the_broadcasts_hits() -> None:
+    sc = resolve_scenario(load_scenario(SCENARIOS / "bench-world.toml"), 1)
+    sc = sc.model_copy(update={"robots": sc.robots[:4], "objects": sc.objects[:2]})
+    rng = np.random.default_rng(11)
+    range_m, obj_r = rng.uniform(1.0, 8.0, 4), rng.uniform(0.1, 0.6, 2)
+    few = Sensor(sc, range_m, obj_r, dense=True)
+    broadcast = Sensor(sc, range_m, obj_r, dense=True)
+    assert few._targets is not None and broadcast._targets is not None
+    assert few._targets.few
+    broadcast._targets.few = False
+    for sensor in (few, broadcast):
+        sensor.retire(1)
+    found = 0
+    for k in range(300):
+        bodies = rng.uniform(-1.0, sc.arena.width_m + 1.0, (6, 2))
+        if k % 3 == 0:  # on the goal's and the walls' edges
+            bodies[:3] = [[13.0, 13.0], [0.0, 5.0], [17.0, 30.0]]
+        got = few._targets.hits(bodies)
+        assert got == broadcast._targets.hits(bodies)
+        assert few.sense(bodies) == broadcast.sense(bodies)
+        found += len(got)
+    assert found > 300

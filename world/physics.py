@@ -73,6 +73,7 @@ from world.drive import DriveLimits, SetPoint
 COLLISION_SLOP_M = 0.001
 IDLE_SPEED_MPS = 0.002
 VECTOR_GRIPS_MIN = 6  # from this many grips on, check deflections with numpy
+FEW_BODIES_MAX = 12  # robots and objects up to which their state is read body by body
 _FIELDS = (
     pymunk.batch.BodyFields.BODY_ID
     | pymunk.batch.BodyFields.POSITION
@@ -102,6 +103,8 @@ def batch_columns() -> tuple[int, ...]:
 
 
 _COLUMNS = batch_columns()
+_get_position = _chipmunk.cpBodyGetPosition
+_get_velocity = _chipmunk.cpBodyGetVelocity
 _get_angle = _chipmunk.cpBodyGetAngle
 _get_angular_velocity = _chipmunk.cpBodyGetAngularVelocity
 _local_to_world = _chipmunk.cpBodyLocalToWorld
@@ -207,6 +210,8 @@ class Physics:
         self._buffer = pymunk.batch.Buffer()
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
+        self._bodies_c = [b._body for b in bodies]
+        self.few_bodies = len(bodies) <= FEW_BODIES_MAX  # read with `read_rows`
         self._seen_ids = b""  # the body ids of the latest read, in pymunk's order
         self._take = np.zeros(0, dtype=np.intp)  # where each wanted value sits in a read
 
@@ -305,6 +310,15 @@ class Physics:
             self.space.step(h)
 
     # -- state ------------------------------------------------------------------------------
+
+    def read_rows(self) -> list[list[float]]:
+        """`read_state`'s rows as lists, read body by body through chipmunk's calls: for a few
+        bodies, fewer calls than the batch and its arrays (`FEW_BODIES_MAX`)."""
+        rows = []
+        for body_c in self._bodies_c:
+            p, v = _get_position(body_c), _get_velocity(body_c)
+            rows.append([p.x, p.y, _get_angle(body_c), v.x, v.y, _get_angular_velocity(body_c)])
+        return rows
 
     def read_state(self) -> np.ndarray:
         """Rows: robots then objects; columns x_m, y_m, theta_rad, vx_mps, vy_mps, omega_radps."""

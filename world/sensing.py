@@ -26,7 +26,9 @@ point box that is ``(t - p)² = (p - t)²`` bit for bit, and for a real box it i
 ``high - p``, the very differences (up to sign) the separate tests took, so every threshold
 test gives the same answer as before. One table of thresholds per (robot, target) holds the
 bodies' ranges (folded masks included), the obstacles' box reach and the goal's range. Numpy's
-cost here is per call, not per element, so one pass of a dozen calls replaces three.
+cost here is per call, not per element, so one pass of a dozen calls replaces three; and up to
+``FEW_PAIRS_MAX`` pairs (a manipulation scene's few robots) the same tests run in plain floats,
+the same subtractions and products in the same order, cheaper than the dozen calls.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ Scan = tuple[list[list[int]], list[list[int]], list[list[ObstacleHit]]]
 DENSE_PAIRS_MAX = 200_000  # robots x (robots + objects) up to which one broadcast is cheaper
 BOX_MARGIN_M = 1e-6  # an obstacle's box within range + this: its exact distance is measured
 BOX_ROBOTS_MIN = 64  # fewer robots: a grid lookup each costs less than the boxes' broadcast
+FEW_PAIRS_MAX = 120  # (robot, target) pairs up to which plain floats beat the broadcast
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
@@ -101,7 +104,7 @@ class Sensor:
         if self._dense:
             self._thr2[:, self._n + obj_index] = -1.0
         if self._targets is not None:
-            self._targets.thr2[:, self._n + obj_index] = -1.0
+            self._targets.retire(self._n + obj_index)
 
     def scan(self, xy: np.ndarray, obj_xy: np.ndarray) -> Scan:
         """Per robot: indices of robots seen, of objects seen, and obstacle/wall hits."""
@@ -264,9 +267,20 @@ class _Targets:
         if goal is not None:  # as goal_seen tests it: the range itself, squared
             reach2.append((range_m**2)[:, None])
         self.thr2 = np.concatenate(reach2, axis=1)
+        self.few = self.thr2.size <= FEW_PAIRS_MAX  # then in plain floats (`_hits_few`)
+        self._thr2_rows: list[list[float]] = self.thr2.tolist()
+        self._boxes = corners.T.tolist()  # (x_min, y_min, x_max, y_max) of each box target
+
+    def retire(self, column: int) -> None:
+        """Never report the target of `column` again."""
+        self.thr2[:, column] = -1.0
+        for row in self._thr2_rows:
+            row[column] = -1.0
 
     def hits(self, bodies_xy: np.ndarray) -> list[int]:
         """Flat indices (robot x width + target) of the pairs within reach, in order."""
+        if self.few:
+            return self._hits_few(bodies_xy.tolist())
         n = self.thr2.shape[0]
         axes = bodies_xy.T
         self.low[:, 0, : len(bodies_xy)] = axes
@@ -276,6 +290,26 @@ class _Targets:
         gap *= gap
         near = gap[0] + gap[1] <= self.thr2
         found: list[int] = near.ravel().nonzero()[0].tolist()
+        return found
+
+    def _hits_few(self, points: list[list[float]]) -> list[int]:
+        """`hits` for a few pairs, in plain floats: numpy's per-call cost exceeds the work.
+        Each gap is the broadcast's ``clip(p, low, high) - p``, the same subtraction."""
+        found, width, boxes = [], self.width, self._boxes
+        for r, thr2 in enumerate(self._thr2_rows):
+            px, py = points[r]
+            base = r * width
+            for c, (tx, ty) in enumerate(points):  # robots and objects: boxes of one point
+                gx, gy = tx - px, ty - py
+                if gx * gx + gy * gy <= thr2[c]:
+                    found.append(base + c)
+            c = len(points)
+            for x0, y0, x1, y1 in boxes:
+                gx = x0 - px if px < x0 else x1 - px if px > x1 else px - px
+                gy = y0 - py if py < y0 else y1 - py if py > y1 else py - py
+                if gx * gx + gy * gy <= thr2[c]:
+                    found.append(base + c)
+                c += 1
         return found
 
 

@@ -38,6 +38,7 @@ and being graspable, and its holders are released.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Protocol
@@ -290,15 +291,32 @@ class WorldSim:
         into it."""
         if self._state_step == self._steps:
             return self._state_now
+        if self._physics.few_bodies:
+            state = self._few_state()
+            self._state_step, self._state_now = self._steps, state
+            return state
         state = self._physics.read_state()
         if not np.isfinite(state).all():
-            raise WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
+            raise self._diverged()
         theta = state[:, 2]  # wrapped to [-pi, pi): (theta + pi) % 2 pi - pi, in place
         np.subtract(
             np.remainder(np.add(theta, np.pi, out=theta), TWO_PI, out=theta), np.pi, out=theta
         )
         self._state_step, self._state_now = self._steps, state
         return state
+
+    def _few_state(self) -> np.ndarray:
+        """`_state` of a few bodies, checked and wrapped in plain floats: Python's float % is
+        numpy's remainder (fmod, then the divisor's sign), so the same bits, in fewer calls."""
+        rows = self._physics.read_rows()
+        for row in rows:
+            if not all(map(math.isfinite, row)):
+                raise self._diverged()
+            row[2] = (row[2] + math.pi) % TWO_PI - math.pi
+        return np.array(rows, dtype=float).reshape(-1, 6)
+
+    def _diverged(self) -> WorldError:
+        return WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
 
     def _in_goal(self, obj_xy: list[list[float]]) -> list[bool]:
         return [in_rect((x, y), self._goal) for x, y in obj_xy]
