@@ -109,16 +109,14 @@ _get_angle = _chipmunk.cpBodyGetAngle
 _get_angular_velocity = _chipmunk.cpBodyGetAngularVelocity
 _local_to_world = _chipmunk.cpBodyLocalToWorld
 _velocity_at = _chipmunk.cpBodyGetVelocityAtWorldPoint
+_set_velocity = _chipmunk.cpBodySetVelocity
+_set_angular_velocity = _chipmunk.cpBodySetAngularVelocity
 CVec = Any  # a chipmunk cpVect (cffi): fields x and y
 
 
 def _vector(xy: Vec) -> CVec:
     """A chipmunk vector of (x, y), for the calls above."""
     return _ffi.new("cpVect *", xy)[0]
-
-
-_set_velocity = _chipmunk.cpBodySetVelocity
-_set_angular_velocity = _chipmunk.cpBodySetAngularVelocity
 
 
 @dataclass(slots=True)
