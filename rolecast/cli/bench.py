@@ -42,15 +42,15 @@ def world(
     from the fastest run, and their ratio.
     """
     from rolecast.perf import world as perf
-    from scenarios import load_scenario
+    from scenarios import resolve_scenario
 
-    # a task's run is placed by the run's seed, as `rolecast run` places it
-    sc = guard(lambda: load_scenario(scenario))
-    if perf.has_task(sc):
-        result = perf.measure_run(sc, scenario, seed, seconds, repeat)
-        typer.echo(json.dumps(result) if as_json else perf.report_run(result))
+    sc = load_or_exit(scenario, seed, resolve=False)
+    if perf.has_task(sc):  # placed by the run's seed, as `rolecast run` places it
+        run = guard(lambda: perf.measure_run(sc, scenario, seed, seconds, repeat))
+        typer.echo(json.dumps(run) if as_json else perf.report_run(run))
         return
-    result = perf.measure(load_or_exit(scenario, seed), scenario, seed, seconds, repeat)
+    sc = resolve_scenario(sc, seed, str(scenario))
+    result = perf.measure(sc, scenario, seed, seconds, repeat)
     typer.echo(json.dumps(result) if as_json else perf.report(result))
 
 

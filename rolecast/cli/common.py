@@ -107,12 +107,14 @@ def check_loss_kinds(text: str | None) -> str | None:
     return text
 
 
-def load_or_exit(path: Path, seed: int) -> Scenario:
-    """The resolved scenario, or exit 2 after printing each problem on its own line."""
+def load_or_exit(path: Path, seed: int, *, resolve: bool = True) -> Scenario:
+    """The scenario resolved for `seed` (or as written, `resolve=False`), or exit 2 after
+    printing each problem on its own line."""
     from scenarios import ScenarioError, load_scenario, resolve_scenario
 
     try:
-        return resolve_scenario(load_scenario(path), seed, str(path))
+        sc = load_scenario(path)
+        return resolve_scenario(sc, seed, str(path)) if resolve else sc
     except ScenarioError as exc:
         for problem in exc.problems:
             typer.echo(f"{exc.source}: {problem}", err=True)
