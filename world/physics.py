@@ -35,16 +35,27 @@ when a spring is attached); robots never sleep, being jointed to kinematic bodie
 read for all bodies at once with `pymunk.batch`, by name: where each field sits in a batch
 record is probed once on a body of known state (`batch_columns`), because releases pack the
 fields in different orders (7.3 position before angle, 7.4 angle before position).
+
+The few bodies touched every step (the arms' ends checked for overload, the control bodies of
+ramping robots, the unicycles re-aimed every substep) are read and set through chipmunk's own
+functions (`pymunk._chipmunk.lib`, which pymunk's properties call) on each body's C pointer:
+pymunk's ``position`` builds a Vec2d per read, and its setters check their argument, which
+costs more than the call itself. A control body's velocity or angular velocity is set only
+when the set point's value is a new one: setting a kinematic body to the value it has changes
+nothing in chipmunk (it wakes dynamic bodies only).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import ffi as _ffi
+from pymunk._chipmunk import lib as _chipmunk
 
 from scenarios.geometry import bounding_radius, box_vertices, counter_clockwise
 from scenarios.schema import (
@@ -62,6 +73,7 @@ from world.drive import DriveLimits, SetPoint
 COLLISION_SLOP_M = 0.001
 IDLE_SPEED_MPS = 0.002
 VECTOR_GRIPS_MIN = 6  # from this many grips on, check deflections with numpy
+FEW_BODIES_MAX = 12  # robots and objects up to which their state is read body by body
 _FIELDS = (
     pymunk.batch.BodyFields.BODY_ID
     | pymunk.batch.BodyFields.POSITION
@@ -71,6 +83,7 @@ _FIELDS = (
 )
 
 Vec = tuple[float, float]
+Space = pymunk.Space  # for the world's benchmark hook (`WorldSim.space`)
 _PROBE = (11.0, 12.0, 13.0, 14.0, 15.0, 16.0)  # x, y, theta, vx, vy, omega: all distinct
 
 
@@ -90,11 +103,20 @@ def batch_columns() -> tuple[int, ...]:
 
 
 _COLUMNS = batch_columns()
-_REORDER = None if tuple(range(6)) == _COLUMNS else np.array(_COLUMNS, dtype=np.intp)
-# Property setters called directly: they skip pymunk's per-attribute __setattr__ hook (3x faster
-# on the hot path of ramping and re-aiming set points).
-_set_velocity = vars(pymunk.Body)["velocity"].fset
-_set_angular_velocity = vars(pymunk.Body)["angular_velocity"].fset
+_get_position = _chipmunk.cpBodyGetPosition
+_get_velocity = _chipmunk.cpBodyGetVelocity
+_get_angle = _chipmunk.cpBodyGetAngle
+_get_angular_velocity = _chipmunk.cpBodyGetAngularVelocity
+_local_to_world = _chipmunk.cpBodyLocalToWorld
+_velocity_at = _chipmunk.cpBodyGetVelocityAtWorldPoint
+_set_velocity = _chipmunk.cpBodySetVelocity
+_set_angular_velocity = _chipmunk.cpBodySetAngularVelocity
+CVec = Any  # a chipmunk cpVect (cffi): fields x and y
+
+
+def _vector(xy: Vec) -> CVec:
+    """A chipmunk vector of (x, y), for the calls above."""
+    return _ffi.new("cpVect *", xy)[0]
 
 
 @dataclass(slots=True)
@@ -107,6 +129,11 @@ class RobotBody:
     radius_m: float
     limits: DriveLimits
     arm: Arm
+    body_c: object = None  # the bodies' chipmunk pointers (see the module docstring)
+    control_c: object = None
+
+    def __post_init__(self) -> None:
+        self.body_c, self.control_c = self.body._body, self.control._body
 
 
 @dataclass(slots=True)
@@ -121,6 +148,10 @@ class ObjectBody:
     radius_m: float  # bounding radius
     anchors: tuple[Vec, ...]
     retired: bool = False
+    body_c: object = None  # the body's chipmunk pointer
+
+    def __post_init__(self) -> None:
+        self.body_c = self.body._body
 
 
 @dataclass(slots=True)
@@ -133,7 +164,10 @@ class Grip:
     latch_local: Vec
     anchor_local: Vec
     deflection_sq_max: float
-    centred: bool = False  # both bodies' centres of gravity at their origins (`_deflection_sq`)
+    robot_c: object = None  # the two bodies' chipmunk pointers
+    obj_c: object = None
+    latch_c: object = None  # the two local points as chipmunk vectors, made once
+    anchor_c: object = None
 
 
 def _ground_joints(
@@ -168,12 +202,16 @@ class Physics:
         self.objects = [self._add_object(o) for o in sc.objects]
         self.grips: dict[int, Grip] = {}
         self._grip_cache: tuple[list[Grip], np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._unicycles: dict[int, tuple[pymunk.Body, pymunk.Body, float, float]] = {}
+        self._unicycles: dict[int, tuple[object, object, float, float]] = {}
+        n = len(self.robots)
+        self._last_set: list[tuple[float | None, ...]] = [(None, None, None)] * n  # set points
         self._buffer = pymunk.batch.Buffer()
         bodies = [r.body for r in self.robots] + [o.body for o in self.objects]
         self._wanted_ids = np.array([b.id for b in bodies], dtype=np.uintp)
+        self._bodies_c = [b._body for b in bodies]
+        self.few_bodies = len(bodies) <= FEW_BODIES_MAX  # read with `read_rows`
         self._seen_ids = b""  # the body ids of the latest read, in pymunk's order
-        self._rows = np.zeros(0, dtype=np.intp)
+        self._take = np.zeros(0, dtype=np.intp)  # where each wanted value sits in a read
 
     # -- building ---------------------------------------------------------------------------
 
@@ -240,14 +278,21 @@ class Physics:
     # -- driving and stepping ---------------------------------------------------------------
 
     def set_setpoint(self, index: int, sp: SetPoint) -> None:
-        """Drive robot `index` towards set point `sp` (see `world.drive`)."""
+        """Drive robot `index` towards set point `sp` (see `world.drive`).
+
+        A value that is the very float last set (the ramp hands on its target's own floats) is
+        not set again; a value equal but not identical is (0.0 and -0.0 compare equal)."""
         robot = self.robots[index]
-        control = robot.control
-        _set_angular_velocity(control, sp[2])
+        control = robot.control_c
+        omega, last = sp[2], self._last_set[index]
+        self._last_set[index] = sp
+        if omega is not last[2]:
+            _set_angular_velocity(control, omega)
         if not robot.limits.unicycle:
-            _set_velocity(control, (sp[0], sp[1]))
+            if sp[0] is not last[0] or sp[1] is not last[1]:
+                _set_velocity(control, (sp[0], sp[1]))
         elif sp[0] != 0.0:
-            self._unicycles[index] = (control, robot.body, sp[0], sp[2])
+            self._unicycles[index] = (control, robot.body_c, sp[0], omega)
         else:
             self._unicycles.pop(index, None)
             _set_velocity(control, (0.0, 0.0))
@@ -255,28 +300,37 @@ class Physics:
     def step(self, dt_s: float, substeps: int) -> None:
         """Advance the space by dt_s in `substeps` equal substeps."""
         h = dt_s / substeps
-        unicycles = list(self._unicycles.values())
+        unicycles = list(self._unicycles.values()) if self._unicycles else ()
         for _ in range(substeps):
             for control, body, v, omega in unicycles:
-                heading = body.angle + omega * h  # where the robot will point after the substep
+                heading = _get_angle(body) + omega * h  # the robot's heading after the substep
                 _set_velocity(control, (v * math.cos(heading), v * math.sin(heading)))
             self.space.step(h)
 
     # -- state ------------------------------------------------------------------------------
+
+    def read_rows(self) -> list[list[float]]:
+        """`read_state`'s rows as lists, read body by body through chipmunk's calls: for a few
+        bodies, fewer calls than the batch and its arrays (`FEW_BODIES_MAX`)."""
+        rows = []
+        for body_c in self._bodies_c:
+            p, v = _get_position(body_c), _get_velocity(body_c)
+            rows.append([p.x, p.y, _get_angle(body_c), v.x, v.y, _get_angular_velocity(body_c)])
+        return rows
 
     def read_state(self) -> np.ndarray:
         """Rows: robots then objects; columns x_m, y_m, theta_rad, vx_mps, vy_mps, omega_radps."""
         self._buffer.clear()
         pymunk.batch.get_space_bodies(self.space, _FIELDS, self._buffer)
         id_bytes = self._buffer.int_buf()
-        values = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 6)
+        values = np.frombuffer(self._buffer.float_buf(), dtype=np.float64)
         if id_bytes != self._seen_ids:  # the order changes when bodies sleep
             self._seen_ids = bytes(id_bytes)
             ids = np.frombuffer(self._seen_ids, dtype=np.uintp)
             order = np.argsort(ids, kind="stable")
-            self._rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
-        rows = values[self._rows]
-        return rows if _REORDER is None else rows[:, _REORDER]
+            rows = order[np.searchsorted(ids, self._wanted_ids, sorter=order)]
+            self._take = (rows[:, None] * 6 + np.array(_COLUMNS)).ravel()  # rows, fields in order
+        return values.take(self._take).reshape(-1, 6)
 
     # -- arms -------------------------------------------------------------------------------
 
@@ -305,8 +359,9 @@ class Physics:
         self.space.add(spring)
         latch_xy, anchor_xy = (latch.x, latch.y), (anchor_local.x, anchor_local.y)
         limit_sq = arm.deflection_m_max**2
-        centred = robot.body.center_of_gravity == (0, 0) == obj.body.center_of_gravity
-        grip = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq, centred)
+        grip = Grip(index, obj_index, spring, latch_xy, anchor_xy, limit_sq)
+        grip.robot_c, grip.obj_c = robot.body_c, obj.body_c
+        grip.latch_c, grip.anchor_c = _vector(latch_xy), _vector(anchor_xy)
         self.grips[index] = grip
         self._grip_cache = None
         return True
@@ -333,24 +388,24 @@ class Physics:
             self._grip_cache = table
         return self._grip_cache
 
-    def _deflection_sq(self, grip: Grip) -> float:
-        robot, obj = self.robots[grip.robot].body, self.objects[grip.obj].body
-        if not grip.centred:
-            d = obj.local_to_world(grip.anchor_local) - robot.local_to_world(grip.latch_local)
-            return float(d.length_squared)
-        # chipmunk's local_to_world of a body whose centre of gravity is its origin, in plain
-        # floats (the same operations in the same order, so the same bits), without its objects
-        (rx, ry), (ox, oy) = robot.position, obj.position
-        ra, oa = robot.angle, obj.angle
-        (lx, ly), (ax, ay) = grip.latch_local, grip.anchor_local
-        rc, rs, oc, os_ = math.cos(ra), math.sin(ra), math.cos(oa), math.sin(oa)
-        dx = (oc * ax + -os_ * ay + ox) - (rc * lx + -rs * ly + rx)
-        dy = (os_ * ax + oc * ay + oy) - (rs * lx + rc * ly + ry)
-        return dx**2 + dy**2  # as Vec2d.length_squared
+    @staticmethod
+    def _arm_ends(grip: Grip) -> tuple[CVec, CVec]:
+        """World positions of the grip's latch point and anchor, as chipmunk computes them
+        (`Body.local_to_world`)."""
+        return _local_to_world(grip.robot_c, grip.latch_c), _local_to_world(
+            grip.obj_c, grip.anchor_c
+        )
 
     def _overloaded(self) -> list[Grip]:
         if len(self.grips) < VECTOR_GRIPS_MIN:  # a few: cheaper one by one
-            return [g for g in self.grips.values() if self._deflection_sq(g) > g.deflection_sq_max]
+            broken = []
+            for grip in self.grips.values():  # as _arm_ends, inlined: it runs every step
+                latch = _local_to_world(grip.robot_c, grip.latch_c)
+                anchor = _local_to_world(grip.obj_c, grip.anchor_c)
+                dx, dy = anchor.x - latch.x, anchor.y - latch.y
+                if dx**2 + dy**2 > grip.deflection_sq_max:  # as Vec2d.length_squared
+                    broken.append(grip)
+            return broken
         grips, rows, points, limits = self._grip_table()
         s = self.read_state()[rows]
         c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
@@ -368,24 +423,29 @@ class Physics:
         return broken
 
     def arm_state(self, index: int) -> tuple[float, float, float, float]:
-        """Deflection (dx_m, dy_m) in the robot's frame and its rate; zeros when not grasping."""
+        """Deflection (dx_m, dy_m) in the robot's frame and its rate; zeros when not grasping.
+
+        Chipmunk's own calls for the points and their velocities, and in plain floats what
+        pymunk's Vec2d does with them (``(anchor - latch).rotated(-robot.angle)``): the same
+        operations in the same order, so the same bits, without a Vec2d per step of it."""
         grip = self.grips.get(index)
         if grip is None:
             return (0.0, 0.0, 0.0, 0.0)
-        robot, obj = self.robots[index].body, self.objects[grip.obj].body
-        latch = robot.local_to_world(grip.latch_local)
-        anchor = obj.local_to_world(grip.anchor_local)
-        d = (anchor - latch).rotated(-robot.angle)
-        rate_world = obj.velocity_at_world_point(anchor) - robot.velocity_at_world_point(latch)
-        rate = rate_world.rotated(-robot.angle)
-        omega = robot.angular_velocity  # d/dt of R(-theta) d_world adds -omega x d
-        return (d.x, d.y, rate.x + omega * d.y, rate.y - omega * d.x)
+        latch, anchor = self._arm_ends(grip)
+        turn = -_get_angle(grip.robot_c)
+        cos, sin = math.cos(turn), math.sin(turn)
+        x, y = anchor.x - latch.x, anchor.y - latch.y
+        dx, dy = x * cos - y * sin, x * sin + y * cos
+        v_anchor = _velocity_at(grip.obj_c, anchor)
+        v_latch = _velocity_at(grip.robot_c, latch)
+        x, y = v_anchor.x - v_latch.x, v_anchor.y - v_latch.y
+        rate_x, rate_y = x * cos - y * sin, x * sin + y * cos
+        omega = _get_angular_velocity(grip.robot_c)  # d/dt of R(-theta) d_world adds -omega x d
+        return (dx, dy, rate_x + omega * dy, rate_y - omega * dx)
 
     def arm_points(self, index: int) -> tuple[Vec, Vec]:
         """World positions of robot `index`'s latch point and the anchor it holds."""
-        grip = self.grips[index]
-        latch = self.robots[index].body.local_to_world(grip.latch_local)
-        anchor = self.objects[grip.obj].body.local_to_world(grip.anchor_local)
+        latch, anchor = self._arm_ends(self.grips[index])
         return (latch.x, latch.y), (anchor.x, anchor.y)
 
     def retire_robot(self, index: int) -> None:

@@ -38,6 +38,7 @@ and being graspable, and its holders are released.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Protocol
@@ -56,9 +57,9 @@ from wire.body import (
     Observation,
     body_event,
 )
-from world.drive import STOP, DriveLimits, SetPoint, limit_command, ramp
-from world.observe import Frame, ObjectInfo, Odometry, observations
-from world.physics import Physics
+from world.drive import STOP, DriveLimits, SetPoint, limit_command, ramp_by
+from world.observe import Frame, ObjectInfo, Odometry, SeenObjects, observations
+from world.physics import Physics, Space
 from world.sensing import Sensor, in_rect
 from world.snapshot import Snapshot, WorldEvent
 from world.snapshot_build import SnapshotBuilder
@@ -68,6 +69,7 @@ ArmTuple = tuple[float, float, float, float]
 NO_ARM: ArmTuple = (0.0, 0.0, 0.0, 0.0)
 ODOMETRY_STREAM = 0x4F44  # child-seed tag of the odometry noise generator
 TIMEOUT = "timeout"
+TWO_PI = 2 * np.pi
 
 
 class WorldError(RuntimeError):
@@ -110,10 +112,17 @@ class WorldSim:
         self._goal = None if sc.goal is None else (*sc.goal.min_m, *sc.goal.max_m)
         types = [sc.robot_type(r) for r in sc.robots]
         self._limits = [DriveLimits.of(t) for t in types]
+        dt_s = sc.dt_s  # each robot's ramp step: the most its set point moves in one step
+        self._ramp_by = [
+            (lim, lim.accel_mps2_max * dt_s, lim.alpha_radps2_max * dt_s) for lim in self._limits
+        ]
+        self._dt_s, self._substeps, self._sense_every = dt_s, sc.substeps, sc.sense_every_steps
+        self._timeout_s = sc.duration_s_max - 1e-9  # a run ends once t_s reaches it
         range_m = np.array([t.sensing_radius_m for t in types], dtype=float)
         obj_r = np.array([o.radius_m for o in self._physics.objects], dtype=float)
         self._sensor = Sensor(sc, range_m, obj_r)
-        self._obj_info = [ObjectInfo(o.id, o.k, o.v) for o in sc.objects]
+        obj_info = [ObjectInfo(o.id, o.k, o.v) for o in sc.objects]
+        self._objects_seen = SeenObjects(obj_info, self._goal)
         self._odometry = _odometry(types, seed)
         self._snapshots = SnapshotBuilder(sc, self._physics)
         self._reset_state(len(self.robot_ids))
@@ -129,6 +138,7 @@ class WorldSim:
         self._pending_any = False
         self._obs_seq = 0
         self._steps = 0
+        self._state_step, self._state_now = -1, np.zeros((0, 6))  # `_state`'s read, its step
         self._events_step: list[WorldEvent] = []
         self._event_log: list[WorldEvent] = []
         self._monitors: list[Monitor] = []
@@ -165,20 +175,22 @@ class WorldSim:
 
     def step(self, commands: Mapping[int, Command] = NO_COMMANDS) -> dict[int, Observation]:
         """Advance one dt_s; the observations of this step (empty unless a sensing step)."""
-        self._events_step = []
+        if self._events_step:
+            self._events_step = []
         for rid, command in commands.items():
             self._apply(rid, command)
         if self._ramping:
             self._ramp()
-        self._physics.step(self.scenario.dt_s, self.scenario.substeps)
+        physics = self._physics
+        physics.step(self._dt_s, self._substeps)
         self._steps += 1
-        if self._physics.grips:
-            for grip in self._physics.break_overloaded():
+        if physics.grips:
+            for grip in physics.break_overloaded():
                 self._dropped[grip.robot] = self.object_ids[grip.obj]
                 self._event(grip.robot, EVENT_GRASP_BROKEN, grip.obj)
-        if self.end_reason is None and self.t_s >= self.scenario.duration_s_max - 1e-9:
+        if self.end_reason is None and self._steps * self._dt_s >= self._timeout_s:
             self.end_reason = TIMEOUT
-        if self._steps % self.scenario.sense_every_steps:
+        if self._steps % self._sense_every:
             return {}
         result = self.observe()
         self._run_monitors()
@@ -192,6 +204,11 @@ class WorldSim:
         while not result:
             result = self.step()
         return result
+
+    @property
+    def space(self) -> Space:
+        """The pymunk space (for benchmarks, which time its step)."""
+        return self._physics.space
 
     def advance_physics_only(self, steps: int) -> None:
         """For benchmarks: advance the physics alone (no acting, sensing, arms or monitors)."""
@@ -213,13 +230,20 @@ class WorldSim:
         self._grasp_request(i, command.grasp)
 
     def _ramp(self) -> None:
-        dt_s = self.scenario.dt_s
-        for i in list(self._ramping):
-            current = ramp(self._current[i], self._target[i], self._limits[i], dt_s)
-            self._current[i] = current
-            self._physics.set_setpoint(i, current)
-            if current == self._target[i]:
-                del self._ramping[i]
+        """One ramp step of every robot whose set point is not yet at its target."""
+        set_setpoint, current_of, target_of = (
+            self._physics.set_setpoint,
+            self._current,
+            self._target,
+        )
+        ramp_of, ramping = self._ramp_by, self._ramping
+        for i in list(ramping):
+            target = target_of[i]
+            lim, dv_max, domega_max = ramp_of[i]
+            current = current_of[i] = ramp_by(current_of[i], target, lim, dv_max, domega_max)
+            set_setpoint(i, current)
+            if current == target:
+                del ramping[i]
 
     def _holding(self, i: int) -> int:
         grip = self._physics.grips.get(i)
@@ -260,11 +284,39 @@ class WorldSim:
     # -- sensing ----------------------------------------------------------------------------
 
     def _state(self) -> np.ndarray:
+        """Every body's state (rows: robots then objects), checked finite, angles wrapped.
+
+        Read once per step and kept until the next: only a step moves the bodies, so what the
+        observations, the monitors and a snapshot ask in one step is one read. Nobody writes
+        into it."""
+        if self._state_step == self._steps:
+            return self._state_now
+        if self._physics.few_bodies:
+            state = self._few_state()
+            self._state_step, self._state_now = self._steps, state
+            return state
         state = self._physics.read_state()
         if not np.isfinite(state).all():
-            raise WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
-        state[:, 2] = (state[:, 2] + np.pi) % (2 * np.pi) - np.pi
+            raise self._diverged()
+        theta = state[:, 2]  # wrapped to [-pi, pi): (theta + pi) % 2 pi - pi, in place
+        np.subtract(
+            np.remainder(np.add(theta, np.pi, out=theta), TWO_PI, out=theta), np.pi, out=theta
+        )
+        self._state_step, self._state_now = self._steps, state
         return state
+
+    def _few_state(self) -> np.ndarray:
+        """`_state` of a few bodies, checked and wrapped in plain floats: Python's float % is
+        numpy's remainder (fmod, then the divisor's sign), so the same bits, in fewer calls."""
+        rows = self._physics.read_rows()
+        for row in rows:
+            if not all(map(math.isfinite, row)):
+                raise self._diverged()
+            row[2] = (row[2] + math.pi) % TWO_PI - math.pi
+        return np.array(rows, dtype=float).reshape(-1, 6)
+
+    def _diverged(self) -> WorldError:
+        return WorldError(f"physics diverged at t={self.t_s:.3f} s (seed {self.seed})")
 
     def _in_goal(self, obj_xy: list[list[float]]) -> list[bool]:
         return [in_rect((x, y), self._goal) for x, y in obj_xy]
@@ -275,6 +327,7 @@ class WorldSim:
         state = self._state()
         xy, obj_xy = state[:n, :2], state[n:, :2]
         self._sensed_xy = xy
+        scan, goal_seen = self._sensor.sense(state[:, :2])
         true_poses = list(map(tuple, state[:n, :3].tolist()))
         reported = self._odometry.reported(state[:n, :3])
         arms, grasping, events = self._body_lists(n)
@@ -289,10 +342,10 @@ class WorldSim:
             grasping=grasping,
             events=events,
             seq=self._obs_seq,
-            scan=self._sensor.scan(xy, obj_xy),
-            goal_seen=self._sensor.goal_seen(xy),
+            scan=scan,
+            goal_seen=goal_seen,
             goal=self._goal,
-            obj_info=self._obj_info,
+            objects=self._objects_seen,
             obj_xy=obj_xy.tolist(),
         )
         result = observations(frame)
