@@ -587,10 +587,23 @@ class RoleEngine:
 
     def _receive_self(self, now_s: float, fresh: list[Event], step: _Step) -> None:
         """Offer the mailbox, then what arrived this step, to the self-transitions; what none
-        takes waits in the mailbox (one pass: a large team's mailbox holds many mails)."""
-        take = self._take_self
-        kept = [mail for mail in self._mailbox if not take(mail.event, step)]
-        kept += [_Mail(event, now_s) for event in fresh if not take(event, step)]
+        takes waits in the mailbox (one pass: a large team's mailbox holds many mails, and
+        every robot of a large team hears every leader's offer)."""
+        kept = [mail for mail in self._mailbox if not self._take_self(mail.event, step)]
+        self_receive, view, fire = self._plan.self_receive, self._view, self._fire_self
+        for event in fresh:  # what `_take_self` does, without a call per event
+            edges = self_receive.get(event.name)
+            if edges is not None:
+                view.msg = event
+                for edge in edges:
+                    guard = edge.guard
+                    if guard is None or guard(view):
+                        fire(edge, step)  # it touches no mailbox and changes no mode
+                        break
+                else:
+                    kept.append(_Mail(event, now_s))
+            else:
+                kept.append(_Mail(event, now_s))
         self._mailbox = kept
         self._view.msg = None
 

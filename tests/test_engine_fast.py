@@ -143,9 +143,13 @@ def test_the_bench_hands_a_robot_only_what_it_reads() -> None:
 
 
 def test_a_run_leaves_the_collector_as_it_found_it() -> None:
+    before = gc.get_threshold()
     with setup_frozen():
         assert gc.get_freeze_count() > 0
+        assert gc.get_threshold()[0] > before[0]
     assert gc.get_freeze_count() == 0
+    assert gc.get_threshold() == before
     with pytest.raises(RuntimeError), setup_frozen():
         raise RuntimeError("a run that fails")
     assert gc.get_freeze_count() == 0
+    assert gc.get_threshold() == before

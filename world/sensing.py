@@ -49,7 +49,7 @@ ObstacleHit = tuple[int, float, float, float]  # (obstacle id, x_m, y_m, distanc
 
 
 Scan = tuple[list[list[int]], list[list[int]], list[list[ObstacleHit]]]
-DENSE_PAIRS_MAX = 200_000  # robots x (robots + objects) up to which one broadcast is cheaper
+DENSE_PAIRS_MAX = 40_000  # robots x (robots + objects) up to which one broadcast is cheaper
 BOX_MARGIN_M = 1e-6  # an obstacle's box within range + this: its exact distance is measured
 BOX_ROBOTS_MIN = 64  # fewer robots: a grid lookup each costs less than the boxes' broadcast
 FEW_PAIRS_MAX = 120  # (robot, target) pairs up to which plain floats beat the broadcast

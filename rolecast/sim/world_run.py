@@ -154,15 +154,24 @@ def run(
     return WorldRun(bench, world, summary, velocities)
 
 
+GC_YOUNG_THRESHOLD = 20_000  # new objects between the collector's young passes during a run
+
+
 @contextmanager
 def setup_frozen() -> Iterator[None]:
     """Within: the objects made so far (the world, the engines, the scenario) are left out of the
     garbage collector's full passes, which would otherwise walk them again and again while a
-    run makes its trace (``gc.freeze``; they go back to the collector on leaving)."""
+    run makes its trace (``gc.freeze``), and its young passes come every 20,000 new objects
+    rather than every 700 (a large team's run makes few that live; at 200 robots the passes
+    took about 0.1 s of a 3 s loop, then 0.01 s). On leaving, the objects go back to the
+    collector and its thresholds are as they were."""
+    thresholds = gc.get_threshold()
     gc.freeze()
+    gc.set_threshold(GC_YOUNG_THRESHOLD, *thresholds[1:])
     try:
         yield
     finally:
+        gc.set_threshold(*thresholds)
         gc.unfreeze()
 
 
