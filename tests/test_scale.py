@@ -126,9 +126,12 @@ def _leaders_per_object(log_roles: list[tuple[float, int, tuple[str, int, int]]]
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "search" / "paper.toml"
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize(
+    "seed", [1, 2, 3, 5, *(pytest.param(s, marks=pytest.mark.slow) for s in (4, 6, 7, 8, 9, 10))]
+)
 def test_search_with_a_10_m_range_completes_safely(seed: int) -> None:
-    # The paper's scene, 30 x 30 m: robots 10 m apart cannot hear each other.
+    # The paper's scene, 30 x 30 m: robots 10 m apart cannot hear each other. Seed 5 had two
+    # leaders on one object before a team answered claims for its leader (README, "Scale").
     sc = load_scenario(PAPER)
     radio = sc.robot_types["xr4000"].model_copy(update={"comm_range_m": RANGE_M})
     sc = sc.model_copy(update={"robot_types": {"xr4000": radio}})

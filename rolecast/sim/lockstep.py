@@ -10,7 +10,9 @@ with the robots' positions each tick; the whole team by default), each copy queu
 receiver as a ``netem.bus.LossyBus`` would queue it. A copy due at the time it was sent (no
 delay) goes straight to its receiver's inbox for the next tick; a delayed copy waits in one heap
 ordered by (deliver_at_s, arrival number), which gives every receiver the order its own
-``LossyBus`` would.
+``LossyBus`` would. An ``Event`` or ``Ack`` for one robot is carried to every receiver as on
+the bus (the same draws and counters), but only its robot's copies go into an inbox: every
+other engine would drop it unread.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ from typing import Any
 from agent.automaton.model import Outgoing, Value, View, per_state
 from agent.tasks.search.flows import (
     APPROACH,
+    ATTACH,
     CLAIM,
     EXPLORE,
     LEAD,
@@ -414,9 +415,14 @@ def may_arbitrate(view: View) -> bool:
 
 
 def _local_claimant(view: View, j: int) -> bool:
-    """This robot leads `j`, or claims it with the earlier claim (time, then id)."""
+    """This robot leads `j`, is in its leader's team on it, or claims it with the earlier claim
+    (time, then id).
+
+    A team's members answer for their leader: they are at the object (or on their way to it),
+    within range of whoever sees it, where the leader may not be (one kept from its place, say,
+    that drifted away from its object while its team waited docked)."""
     assert view.msg is not None
-    if view.int_var("obj") == j and leads(view):
+    if view.int_var("obj") == j and (leads(view) or _in_team(view)):
         return True
     mine = (view.float_var("claim_t"), view.robot)
     return (
@@ -516,11 +522,23 @@ def send_deferred(view: View) -> list[Outgoing]:
     return out
 
 
+def _in_team(view: View) -> bool:
+    """This robot is committed to a leader of its object (Approach, Attach, or carrying it)."""
+    r = role(view)
+    return r in (APPROACH, ATTACH, TRANSPORT) and view.int_var("leader") not in (
+        NO_OBJECT,
+        view.robot,
+    )
+
+
 def answer_claim(view: View) -> list[Outgoing]:
     """granted (to the object's leader) or taken (naming the leader; with a limited radio,
-    this robot: it leads the object or claimed it first)."""
+    this robot if it leads the object or claimed it first, else the leader of its team)."""
     j = int(md(view, "j"))
-    leader = view.robot if local_claims(cfg(view)) else table_leader(view, j)
+    if local_claims(cfg(view)):
+        leader = view.int_var("leader") if _in_team(view) else view.robot
+    else:
+        leader = table_leader(view, j)
     data = grant_data(view, j, int(md(view, "t")), leader)
     return [msg("granted" if leader == sender(view) else "taken", sender(view), data)]
 
