@@ -739,6 +739,7 @@ class RobotProcess:
             **self.inbound.counters(),
             **({"out_of_range": self.reach.dropped} if self.cfg.comm_range_m else {}),
             "decode_errors": _bus_stat(self.bus, "decode_errors"),
+            "acl_denied": _bus_stat(self.bus, "acl_denied"),
             # peer messages the bus decoded in front of an observation (its step waited)
             "peer_ahead_of_obs": _bus_stat(self.bus, "ahead_of_wake"),
             "n_reports": self.reporter.sent + 1,  # this final report included

@@ -11,6 +11,7 @@ down and every session closed in a finally; every wait is bounded.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -49,6 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 OPENSSL = shutil.which("openssl")
 needs_openssl = pytest.mark.skipif(OPENSSL is None, reason="the openssl command is not installed")
 MEMBERS = [robot_member(1), robot_member(2), WORLD, ROUTER]
+LOG = "team.log"  # the team's processes' output
 # Counters a forged frame that reached a process would move (out_of_order and obs_stale can
 # move in an unattacked run on a loaded machine).
 FORGERY_COUNTERS = (
@@ -174,6 +176,9 @@ def forge_as_robot_2(s: Stranger, team: str) -> None:
     s.token(ready_key(team, 1))
 
 
+FORGED_FRAMES = 3 + 1 + 2 + 1 + 2 + 3 + 1  # what forge_as_robot_2 puts and declares
+
+
 def own_key_control(s: Stranger, team: str) -> None:
     """Robot 2's certificate may put on robot 2's keys: three States robot 1 counts as jumps."""
     for _ in range(3):
@@ -203,7 +208,9 @@ def run_attacked(
     is robot 2's session's once the lead has changed hands. The summary and that session."""
     sc = resolved(COMM, SEED)
     ids = sorted(r.id for r in sc.robots)
-    opts = TeamOptions(COMM, rtf=RTF, seed=SEED, router=router, secure=True, auth=auth)
+    opts = TeamOptions(
+        COMM, rtf=RTF, seed=SEED, router=router, secure=True, auth=auth, log=tmp_path / LOG
+    )
     team = Team(opts, ids, sc.duration_s_max, quiet)
     sessions: list[Stranger] = []
     try:
@@ -260,6 +267,20 @@ def password_outsiders(team: Team, name: str, tmp_path: Path) -> list[Stranger]:
     return found
 
 
+def denied(summary: dict[str, Any], tmp_path: Path) -> int:
+    """What access control dropped: at the router, as its last line says; else in the world
+    and the robots, by the summary."""
+    said = re.findall(r"router: access control dropped (\d+) messages in all", log_of(tmp_path))
+    drops = summary["team"]["receive_drops"]
+    rows = [counts for row, counts in drops.items() if row != "total"]
+    return int(said[-1]) if said else sum(int(row.get("acl_denied", 0)) for row in rows)
+
+
+def log_of(tmp_path: Path) -> str:
+    path = tmp_path / LOG
+    return path.read_text(errors="replace") if path.exists() else ""
+
+
 def forged(summary: dict[str, Any]) -> dict[str, dict[str, int]]:
     drops = summary["team"]["receive_drops"]
     return {
@@ -290,6 +311,14 @@ def test_no_stranger_reaches_a_secured_team_and_robot_2_speaks_only_for_itself(
     # Only robot 2's own States arrived (at robot 1); nothing else any stranger sent did.
     assert forged(summary) == {"world": {}, "1": {"seq_jump": 3}, "2": {}}, seen
     assert robot2.states, "robot 2's session saw no State: it was not in the team"
+    # What robot 2's session put on others' keys was dropped by access control, and counted
+    # where it was dropped: at the router each of its 12 frames and its token once; in the
+    # mesh by every process it was sent to (those subscribed to its key).
+    dropped = denied(summary, tmp_path)
+    if router:
+        assert dropped == FORGED_FRAMES, log_of(tmp_path)[-3000:]
+    else:
+        assert dropped > 0, json.dumps(summary["team"]["receive_drops"])
 
 
 @needs_openssl

@@ -81,6 +81,7 @@ from typing import Any, Literal, Self, TypeVar, cast, get_args
 
 import zenoh
 
+from wire import acl_count
 from wire.access import Credentials
 from wire.body import Command, Observation
 from wire.bus import Handler, Subscription
@@ -315,6 +316,7 @@ class BusStats:
     # wake=False samples delivered in front of a waking one in the same pass: work that one
     # (a robot's observation, say) waited behind
     ahead_of_wake: int = 0
+    acl_denied: int = 0  # messages Zenoh's access control dropped in this process
 
 
 # --- the inbox between Zenoh threads and the loop ---------------------------------------
@@ -484,6 +486,8 @@ def _in_daemon_thread(
 
 async def _open_session(settings: ZenohSettings) -> zenoh.Session:
     config = make_config(settings)
+    if settings.credentials is not None and settings.credentials.access_control is not None:
+        acl_count.start()  # before the session: its first links are checked already
     return await _in_daemon_thread(
         lambda: _open_blocking(config, settings), "zenoh-open", orphan=_close_orphan
     )
@@ -584,6 +588,7 @@ class ZenohBus:
             alive_changes=self._alive_changes,
             wakeups=wakeups,
             ahead_of_wake=self._inbox.ahead_of_wake,
+            acl_denied=acl_count.denied(),
         )
 
     # publishing

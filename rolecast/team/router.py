@@ -1,15 +1,23 @@
-"""`rolecast router`: a Zenoh router in this process until SIGTERM or Ctrl-C."""
+"""`rolecast router`: a Zenoh router in this process until SIGTERM or Ctrl-C.
+
+A secured team's router is where its clients' frames are checked against the team's rules, so
+it says what its access control dropped (`wire.acl_count`): one line each second the count
+grew, and the total at the end.
+"""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import signal
 
+from wire import acl_count
 from wire.zenoh_bus import ZenohSettings, run_router
 
 log = logging.getLogger(__name__)
 OPEN_TIMEOUT_S = 15.0
+DENIED_EVERY_S = 1.0
 
 
 async def serve(settings: ZenohSettings) -> None:
@@ -30,7 +38,21 @@ async def serve(settings: ZenohSettings) -> None:
         loop.add_signal_handler(sig, stop.set)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     log.info("router: listening on %s", ", ".join(router.settings.listen))
+    said = 0
     try:
-        await stop.wait()
+        while not stop.is_set():
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), DENIED_EVERY_S)
+            said = _say_denied(said)
     finally:
         await router.close()
+        if said:
+            log.info("router: access control dropped %d messages in all", acl_count.denied())
+
+
+def _say_denied(said: int) -> int:
+    """One line if access control dropped more since the last; the count now said."""
+    now = acl_count.denied()
+    if now > said:
+        log.info("router: access control dropped %d messages (%d new)", now, now - said)
+    return max(now, said)

@@ -255,15 +255,19 @@ def _processes(
 
 def _drops(out: WorldOutcome, collector: Collector, robots: list[int]) -> dict[str, Any]:
     """Frames each process dropped on receive, by kind (``wire.guard``), with the frames its
-    bus could not decode; a robot's also count the results it took back and the observations
+    bus could not decode and those Zenoh's access control dropped (``wire.acl_count``); a
+    robot's also count the results it took back and the observations
     no newer than its last step (``obs_stale``: after a stall, or copies of old ones)."""
     rows: dict[str, dict[str, int]] = {
-        "world": {**out.receive_drops, "decode_errors": int(out.bus.get("decode_errors", 0))}
+        "world": {
+            **out.receive_drops,
+            **{name: int(out.bus.get(name, 0)) for name in ("decode_errors", "acl_denied")},
+        }
     }
     for r in robots:
         final = collector.final(r)
         row = drops_from(final.items())
-        for name in ("decode_errors", "results_revoked", "obs_stale"):
+        for name in ("decode_errors", "acl_denied", "results_revoked", "obs_stale"):
             row[name] = int(final.get(name, 0))
         rows[str(r)] = row
     rows["world"]["malformed"] = collector.malformed
