@@ -86,7 +86,8 @@ class Stranger:
         self.entities.append(self.session.liveliness().declare_token(key))
 
     def put(self, key: str, msg: Any) -> None:
-        self.session.put(key, encode(msg))
+        # Block rather than drop when the link's queue is full: every forged frame goes out.
+        self.session.put(key, encode(msg), congestion_control=zenoh.CongestionControl.BLOCK)
 
     def leader(self) -> int | None:
         leads = [s.sender for s in self.states.values() if s.role == "Lead"]

@@ -164,8 +164,13 @@ def forge_as_robot_2(s: Stranger, team: str) -> None:
         s.put(state_key(team, 1), State(1, SEQ_MAX, now, "Lead", term=99))
     lost = {"peer": 2, "reason": "token"}
     s.put(event_key(team, 1), Event(1, SEQ_MAX, now, 2, "peer_lost", data=lost))
+    # The lead handed to robot 2 in robot 1's name (on an open team this makes two leaders).
+    s.put(event_key(team, 1), Event(1, SEQ_MAX - 1, now, 2, "offer", term=99, rseq=1))
+    s.put(event_key(team, 1), Event(1, SEQ_MAX, now, 2, "confirm", term=99, rseq=2))
     for robot in (1, 2):
         s.put(obs_key(team, robot), Observation(WORLD_ID, 1, 1e6, robot, POSE, POSE))
+    for i in range(FLOOD):  # a flood of plausible observations, stamped now
+        s.put(obs_key(team, 2), Observation(WORLD_ID, 10**6 + i, now, 2, POSE, POSE))
     s.put(cmd_key(team, 1), Command(1, 1, 1e6, (0.3, 0.0, 0.0)))
     end = {"end_reason": "completed", "t_s": now}
     s.put(result_key(team), Event(WORLD_ID, 1, now, -1, RESULT, data=end))
@@ -176,7 +181,8 @@ def forge_as_robot_2(s: Stranger, team: str) -> None:
     s.token(ready_key(team, 1))
 
 
-FORGED_FRAMES = 3 + 1 + 2 + 1 + 2 + 3 + 1  # what forge_as_robot_2 puts and declares
+FLOOD = 50
+FORGED_FRAMES = 3 + 1 + 2 + 2 + FLOOD + 1 + 2 + 3 + 1  # what forge_as_robot_2 puts, declares
 
 
 def own_key_control(s: Stranger, team: str) -> None:
@@ -312,7 +318,7 @@ def test_no_stranger_reaches_a_secured_team_and_robot_2_speaks_only_for_itself(
     assert forged(summary) == {"world": {}, "1": {"seq_jump": 3}, "2": {}}, seen
     assert robot2.states, "robot 2's session saw no State: it was not in the team"
     # What robot 2's session put on others' keys was dropped by access control, and counted
-    # where it was dropped: at the router each of its 12 frames and its token once; in the
+    # where it was dropped: at the router each of its frames and its token once; in the
     # mesh by every process it was sent to (those subscribed to its key).
     dropped = denied(summary, tmp_path)
     if router:
