@@ -25,6 +25,7 @@ from wire.guard import (
     EARLY,
     FAR_TIME,
     HORIZON_SLACK_S,
+    IMPLAUSIBLE,
     OUT_OF_ORDER,
     RTF_MAX,
     SEQ_JUMP,
@@ -37,13 +38,15 @@ from wire.guard import (
     plain_id,
 )
 from wire.latency import Histogram
-from wire.messages import SEQ_MAX, Ack, Event, State
+from wire.messages import BROADCAST, SEQ_MAX, Ack, Event, State
 from wire.team import (
     REPORT_FINAL,
     REPORT_SENT_BY_NAME,
     REPORT_TRANSITION,
     RESEND,
     RESULT,
+    ROUTER_DROPS,
+    ROUTER_DROPS_MAX,
     WORLD_ID,
     result_key,
     robot_of,
@@ -225,6 +228,22 @@ def test_the_world_ignores_tokens_of_bad_keys_and_strangers() -> None:
     assert inbound.token(f"rc/{TEAM}/ready/²") is None
     assert inbound.token(f"rc/{TEAM}/ready/5") is None
     assert inbound.drops.counts[BAD_KEY] == 1 and inbound.drops.counts[SPOOFED] == 1
+
+
+def test_the_world_takes_a_routers_count_only_as_a_plausible_count() -> None:
+    inbound = WorldInbound((1, 2))
+
+    def drops(**data: Any) -> Event:
+        return Event(WORLD_ID, 1, 0.0, BROADCAST, ROUTER_DROPS, data=data)
+
+    assert inbound.router_drops(drops(acl_denied=65)) == 65
+    assert inbound.router_drops(drops(acl_denied=-1)) is None
+    assert inbound.router_drops(drops(acl_denied=ROUTER_DROPS_MAX + 1)) is None
+    assert inbound.router_drops(drops(acl_denied=1.5)) is None
+    assert inbound.router_drops(drops(other=3)) is None
+    assert inbound.router_drops(Event(WORLD_ID, 1, 0.0, BROADCAST, RESULT)) is None
+    assert inbound.router_drops(State(1, 1, 0.0, "Lead")) is None
+    assert inbound.drops.counts[IMPLAUSIBLE] == 6
 
 
 # -- the summary's collector -----------------------------------------------------------------

@@ -11,7 +11,6 @@ down and every session closed in a finally; every wait is bounded.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -273,13 +272,12 @@ def password_outsiders(team: Team, name: str, tmp_path: Path) -> list[Stranger]:
     return found
 
 
-def denied(summary: dict[str, Any], tmp_path: Path) -> int:
-    """What access control dropped: at the router, as its last line says; else in the world
-    and the robots, by the summary."""
-    said = re.findall(r"router: access control dropped (\d+) messages in all", log_of(tmp_path))
+def denied(summary: dict[str, Any]) -> int:
+    """What access control dropped, by the summary: at the router (its own row), or in the
+    world and the robots."""
     drops = summary["team"]["receive_drops"]
     rows = [counts for row, counts in drops.items() if row != "total"]
-    return int(said[-1]) if said else sum(int(row.get("acl_denied", 0)) for row in rows)
+    return sum(int(row.get("acl_denied", 0)) for row in rows)
 
 
 def log_of(tmp_path: Path) -> str:
@@ -292,7 +290,7 @@ def forged(summary: dict[str, Any]) -> dict[str, dict[str, int]]:
     return {
         row: {k: n for k, n in counts.items() if k in FORGERY_COUNTERS and n}
         for row, counts in drops.items()
-        if row != "total"
+        if row not in ("total", "router")
     }
 
 
@@ -320,11 +318,13 @@ def test_no_stranger_reaches_a_secured_team_and_robot_2_speaks_only_for_itself(
     # What robot 2's session put on others' keys was dropped by access control, and counted
     # where it was dropped: at the router each of its frames and its token once; in the
     # mesh by every process it was sent to (those subscribed to its key).
-    dropped = denied(summary, tmp_path)
+    dropped, rows = denied(summary), summary["team"]["receive_drops"]
     if router:
-        assert dropped == FORGED_FRAMES, log_of(tmp_path)[-3000:]
+        assert rows["router"] == {"acl_denied": FORGED_FRAMES}, json.dumps(rows)
+        said = f"router: access control dropped {FORGED_FRAMES} messages in all"
+        assert said in log_of(tmp_path), log_of(tmp_path)[-3000:]
     else:
-        assert dropped > 0, json.dumps(summary["team"]["receive_drops"])
+        assert dropped > 0 and "router" not in rows, json.dumps(rows)
 
 
 @needs_openssl

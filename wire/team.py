@@ -71,6 +71,8 @@ REPORT_LATENCY = "latency"  # data: histogram bucket index (str) -> count
 REPORT_PHASE = "phase_"  # + a phase's name (agent.timeline.TickPhases): a histogram as latency's
 REPORT_STATE = "task_state"  # data: encode_state(mode, mirrored variables)
 RESULT = "result"  # data: end_reason, t_s
+ROUTER_DROPS = "router_drops"  # from a secured team's router: data acl_denied (its count so far)
+ROUTER_DROPS_MAX = 10**12  # a count beyond this is not believed
 RESEND = "resend"  # from the world to one robot (dest): data "s<i>" -> report numbers to resend
 
 
@@ -162,6 +164,11 @@ TRACE_SUFFIX = "/trace"  # the last chunk of a robot's trace key (its reports' o
 def trace_key(team: str, robot: int | str) -> str:
     """Key of a robot's reports (transitions, events, counters) to the summary's builder."""
     return f"rc/{team}/robot/{robot}{TRACE_SUFFIX}"
+
+
+def router_key(team: str) -> str:
+    """Key of a secured team's router's counts (what its access control dropped)."""
+    return f"rc/{team}/router/drops"
 
 
 def result_key(team: str) -> str:

@@ -781,6 +781,11 @@ class ZenohRouter:
     ) -> None:
         await self.close()
 
+    def put(self, key: str, msg: Any) -> None:
+        """Publish one message from the router itself (counted failures are not raised)."""
+        with contextlib.suppress(zenoh.ZError):
+            self._session.put(key, encode(msg))
+
     async def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
         """Stop routing; False (and a log line) if closing took over timeout_s."""
         if self._closed:

@@ -34,7 +34,7 @@ from wire.guard import (
     key_id,
 )
 from wire.messages import Event
-from wire.team import REPORT_FINAL, WORLD, robot_of
+from wire.team import REPORT_FINAL, ROUTER_DROPS, ROUTER_DROPS_MAX, WORLD, robot_of
 
 # Reports the world can fetch again after the end: a resend request names at most 60, sent at
 # most every 0.1 s for the result timeout (3 s by default). Gaps beyond this many cannot be
@@ -64,6 +64,14 @@ class WorldInbound:
         else:
             return robot
         return None
+
+    def router_drops(self, msg: Any) -> int | None:
+        """The count in a router's `ROUTER_DROPS` event, or None (counted implausible)."""
+        n = msg.data.get("acl_denied") if type(msg) is Event and msg.name == ROUTER_DROPS else None
+        if type(n) is not int or not 0 <= n <= ROUTER_DROPS_MAX:
+            self._drop(IMPLAUSIBLE)
+            return None
+        return n
 
     def command(self, key: str, msg: Any, now_s: float, latest_s: float) -> bool:
         """True to take a command on `key` at sim time `now_s` (the robot's latest was

@@ -76,6 +76,7 @@ from wire.team import (
     WORLD_ID,
     ready_key,
     result_key,
+    router_key,
     trace_key,
     usage,
 )
@@ -149,6 +150,7 @@ class WorldOutcome:
     bus: dict[str, int] = field(default_factory=dict)  # the world's ZenohBus counters
     usage: dict[str, Any] = field(default_factory=dict)  # the world's CPU and memory
     receive_drops: dict[str, int] = field(default_factory=dict)  # frames its checks dropped
+    router_acl_denied: int | None = None  # a secured team's router's count, as it last said
     # Wall time from a tick's publication to each robot's command for it, and to the last one.
     tick_to_cmd: Histogram = field(default_factory=Histogram)
     tick_to_all: Histogram = field(default_factory=Histogram)
@@ -236,6 +238,7 @@ class WorldProcess:
         self._subs += [
             self.bus.subscribe(cmd_key(team, "*"), self._on_cmd),
             self.bus.subscribe(trace_key(team, "*"), self._on_trace),
+            self.bus.subscribe(router_key(team), self._on_router),
             self.bus.watch_alive(alive_key(team, "*"), self._on_alive),
             self.bus.watch_alive(ready_key(team, "*"), self._on_ready),
             self.bus.declare_alive(alive_key(team, WORLD)),
@@ -439,6 +442,11 @@ class WorldProcess:
         self._pending[robot] = Command(robot, self._seq, self.world.t_s, (0.0, 0.0, 0.0), grasp)
 
     # -- reports and the end -----------------------------------------------------------------
+
+    def _on_router(self, key: str, got: Any) -> None:
+        n = self.inbound.router_drops(got)
+        if n is not None:
+            self.outcome.router_acl_denied = max(n, self.outcome.router_acl_denied or 0)
 
     def _on_trace(self, key: str, got: Any) -> None:
         msg = self.inbound.report(key, got, self.world.t_s)

@@ -2,7 +2,8 @@
 
 A secured team's router is where its clients' frames are checked against the team's rules, so
 it says what its access control dropped (`wire.acl_count`): one line each second the count
-grew, and the total at the end.
+grew, and the total at the end; and it puts the count on the team's ``router/drops`` key, where
+the world takes it into the run's summary.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import logging
 import signal
 
 from wire import acl_count
+from wire.messages import BROADCAST, Event
+from wire.team import ROUTER_DROPS, WORLD_ID, router_key
 from wire.zenoh_bus import ZenohSettings, run_router
 
 log = logging.getLogger(__name__)
@@ -43,11 +46,18 @@ async def serve(settings: ZenohSettings) -> None:
         while not stop.is_set():
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), DENIED_EVERY_S)
-            said = _say_denied(said)
+            now = _say_denied(said)
+            if now > said and settings.credentials is not None:
+                router.put(router_key(settings.credentials.team), _drops_event(now))
+            said = now
     finally:
         await router.close()
         if said:
             log.info("router: access control dropped %d messages in all", acl_count.denied())
+
+
+def _drops_event(denied: int) -> Event:
+    return Event(WORLD_ID, denied, 0.0, BROADCAST, ROUTER_DROPS, data={"acl_denied": denied})
 
 
 def _say_denied(said: int) -> int:

@@ -271,6 +271,8 @@ def _drops(out: WorldOutcome, collector: Collector, robots: list[int]) -> dict[s
             row[name] = int(final.get(name, 0))
         rows[str(r)] = row
     rows["world"]["malformed"] = collector.malformed
+    if out.router_acl_denied is not None:  # a secured team's router said what it dropped
+        rows["router"] = {"acl_denied": out.router_acl_denied}
     total = sum(n for row in rows.values() for n in row.values())
     return {"total": total, **rows}
 
