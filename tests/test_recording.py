@@ -4,6 +4,7 @@ streaming to one that is, merging per-process files, flushing on SIGTERM, and re
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import signal
 import socket
@@ -33,6 +34,7 @@ from rolecast.sim.lockstep import Bench
 from rolecast.sim.world_run import RunOptions, run
 from scenarios import load_scenario
 from wire.body import Observation
+from world import WorldSim
 from world.snapshot import Snapshot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +90,7 @@ def test_a_run_without_recording_never_imports_rerun() -> None:
     assert out.stdout.split() == ["0", "False"], out.stderr
 
 
-def test_bench_run_with_record_writes_an_rrd_with_every_entity_and_one_frame_per_tick(
+def test_bench_run_with_record_writes_an_rrd_with_every_entity_and_a_speed_per_tick(
     tmp_path: Path,
 ) -> None:
     rrd = tmp_path / "run.rrd"
@@ -108,7 +110,7 @@ def test_bench_run_with_record_writes_an_rrd_with_every_entity_and_one_frame_per
     for robot in (1, 2):
         for part in PER_ROBOT:
             assert rows[f"/robots/{robot}/{part}"] > 0, (robot, part)
-        assert frames[f"/robots/{robot}/body"] == ticks
+        assert 0 < frames[f"/robots/{robot}/body"] <= ticks  # a robot at rest is not logged
         assert rows[f"/robots/{robot}/velocity"] == ticks
         changes = [c for c in summary["role_changes"] if c[1] == robot]
         assert rows[f"/robots/{robot}/role"] == len(changes) + 1  # the initial role, then each
@@ -116,6 +118,29 @@ def test_bench_run_with_record_writes_an_rrd_with_every_entity_and_one_frame_per
     assert rows["/robots/1/lost"] + rows["/robots/2/lost"] > 0, "losses at 20% loss"
     plain = CliRunner().invoke(app, ["run", str(COMM), "--loss", "0.2", "--json"])
     assert json.loads(plain.stdout)["trace_hash"] == summary["trace_hash"], "recording is passive"
+
+
+def test_what_did_not_move_is_logged_once_and_what_moved_again(tmp_path: Path) -> None:
+    """The viewer shows an entity's latest value: a body or an object at rest is not logged
+    again; one that moved is; the speed plot gets every tick."""
+    sc = load_scenario(COMM)
+    world = WorldSim(sc, 1)
+    rrd = tmp_path / "rest.rrd"
+    with Recorder(Sinks(path=rrd), scene=scene_of(sc)) as rec:
+        still = world.snapshot()
+        for t_s in (0.0, 0.1, 0.2):  # three ticks of the same world
+            rec.world_frame(dataclasses.replace(still, t_s=t_s))
+        moved = world.snapshot()
+        first = moved.robots[0]
+        robots = (dataclasses.replace(first, pose=(first.pose[0] + 0.1, *first.pose[1:])),)
+        rec.world_frame(dataclasses.replace(moved, t_s=0.3, robots=robots + moved.robots[1:]))
+    _, rows, frames = read_entities(rrd)
+    one, other = (f"/robots/{r.id}" for r in still.robots[:2])
+    assert frames[f"{one}/body"] == 2 and rows[f"{one}/heading"] == 2
+    assert frames[f"{other}/body"] == 1 and rows[f"{other}/heading"] == 1
+    assert rows["/world/objects/0"] == 1 and rows["/world/objects/0/label"] == 1
+    assert rows[f"{one}/velocity"] == 4 and rows[f"{other}/velocity"] == 4
+    assert rows[f"{one}/arm"] == 0  # never drawn: never cleared
 
 
 def test_rerun_url_with_nothing_listening_warns_once_and_the_run_completes(tmp_path: Path) -> None:
@@ -171,8 +196,8 @@ def test_rerun_url_streams_to_a_listening_server(tmp_path: Path) -> None:
         assert "warning" not in out.stderr
     with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
         warnings.simplefilter("ignore")
-        _static, _rows, frames = read_entities(saved)
-    assert frames["/robots/1/body"] == _ticks(json.loads(out.stdout))
+        _static, rows, _frames = read_entities(saved)
+    assert rows["/robots/1/velocity"] == _ticks(json.loads(out.stdout))
 
 
 def _wait_listening(port: int, timeout_s: float = 10.0) -> None:
@@ -233,7 +258,8 @@ def test_merge_joins_per_process_recordings_into_one_run_with_every_robot(
     _static, rows, frames = read_entities(merged)
     for robot in (1, 2):
         assert rows[f"/robots/{robot}/role"] > 0  # from the robot's own process
-        assert frames[f"/robots/{robot}/body"] == 50  # 5 s of 0.1 s ticks, from the world
+        assert rows[f"/robots/{robot}/velocity"] == 50  # 5 s of 0.1 s ticks, from the world
+        assert frames[f"/robots/{robot}/body"] > 0
 
 
 SIGTERM_SCRIPT = """
@@ -268,8 +294,8 @@ def test_sigterm_flushes_the_recording_into_a_complete_file(tmp_path: Path) -> N
         if proc.stdout is not None:
             proc.stdout.close()
     # A file cut off without its footer makes rerun warn, and warnings are errors here.
-    _static, _rows, frames = read_entities(rrd)
-    assert frames["/robots/1/body"] == 30
+    _static, rows, _frames = read_entities(rrd)
+    assert rows["/robots/1/velocity"] == 30
 
 
 def test_replay_is_identical_for_a_real_run_and_detects_a_changed_trace(tmp_path: Path) -> None:

@@ -65,9 +65,10 @@ def test_a_two_robot_team_run_writes_one_merged_recording_of_every_process(
     assert set(STATIC) <= static and "/world/objects/0" in rows
     ticks = round(summary["sim_time_s"] / TICK_S)
     for robot in (1, 2):
-        assert frames[f"/robots/{robot}/body"] == ticks  # the world's half, one per tick
-        for part in FROM_WORLD:
-            assert rows[f"/robots/{robot}/{part}"] == ticks, (robot, part)
+        assert rows[f"/robots/{robot}/velocity"] == ticks  # the world's half, one per tick
+        assert 0 < frames[f"/robots/{robot}/body"] <= ticks  # (not again while at rest)
+        for part in FROM_WORLD:  # each tick, or each tick it changed
+            assert 0 < rows[f"/robots/{robot}/{part}"] <= ticks, (robot, part)
         for part in FROM_ROBOT:  # the robot process's half
             assert rows[f"/robots/{robot}/{part}"] > 0, (robot, part)
         changes = [c for c in summary["role_changes"] if c[1] == robot]
@@ -92,9 +93,9 @@ def test_a_team_stopped_by_sigterm_mid_run_still_merges_complete_parts(tmp_path:
     codes = {c.name: c.proc.returncode for c in team.supervisor.children}
     assert -signal.SIGKILL not in codes.values(), codes  # each ended on its own SIGTERM
     # A part cut off without its footer makes rerun warn, and warnings are errors here.
-    stores, _static, rows, frames = read(out)
+    stores, _static, rows, _frames = read(out)
     assert len(stores) == 1
-    assert 5 < frames["/robots/1/body"] < 400, "stopped mid-run"
+    assert 5 < rows["/robots/1/velocity"] < 400, "stopped mid-run"
     assert rows["/robots/1/role"] > 0 and rows["/robots/2/role"] > 0
 
 
@@ -172,12 +173,12 @@ def test_a_team_streams_live_to_a_running_rerun_viewer_from_every_process(
     assert not [s for s in said if "warning" in s], said
     with warnings.catch_warnings():  # the server's file has no footer: rerun warns, and reads
         warnings.simplefilter("ignore")
-        stores, static, rows, frames = read(saved)
+        stores, static, rows, _frames = read(saved)
     assert len({rid for _, rid in stores}) == 1, f"one run in the viewer: {stores}"
     assert set(STATIC) <= static
     ticks = round(summary["sim_time_s"] / TICK_S)
     for robot in (1, 2):
-        assert frames[f"/robots/{robot}/body"] == ticks  # from the world process
+        assert rows[f"/robots/{robot}/velocity"] == ticks  # from the world process
         assert rows[f"/robots/{robot}/role"] > 0  # from the robot's own process
 
 

@@ -195,6 +195,9 @@ def _plots(robots: Sequence[int], utility: bool) -> list[Any]:
     return plots
 
 
+CLEARED, RETIRED = "cleared", "retired"  # what an entity shows that is not drawn
+
+
 @dataclass
 class _Shown:
     """What is on screen for one robot, so only changes are logged."""
@@ -233,6 +236,7 @@ class Recorder:
         self._static_done = False
         self._closed = False
         self._shown: dict[int, _Shown] = {}
+        self._drawn: dict[str, object] = {}  # what each world entity shows (`_changed`)
         self._losses = LossWatch()
 
     @property
@@ -375,39 +379,63 @@ class Recorder:
         places = [(r.pose[0], r.pose[1], r.radius_m) for r in snap.robots]
         labels = label_positions(places, objects)
         for r, label in zip(snap.robots, labels, strict=True):
-            x, y, th = r.pose
             base = f"robots/{r.id}"
-            self._log(
-                f"{base}/body", rr.Points2D.from_fields(positions=[(x, y)], radii=[r.radius_m])
-            )
-            self._log(f"{base}/label", rr.Points2D.from_fields(positions=[label], radii=[0.0]))
-            tip = (x + r.radius_m * math.cos(th), y + r.radius_m * math.sin(th))
-            heading = rr.LineStrips2D([[(x, y), tip]], radii=0.03, colors=[robot_color(r.id)])
-            self._log(f"{base}/heading", heading)
-            if r.id in sensing:  # faint: what a robot can sense, not what to look at
-                half = [(sensing[r.id], sensing[r.id])]
-                color = [robot_color(r.id, SENSING_ALPHA)]
-                circle = rr.Ellipses2D(
-                    centers=[(x, y)], half_sizes=half, line_radii=0.01, colors=color
-                )
-                self._log(f"{base}/sensing", circle)
+            if self._changed(f"{base}/body", r.pose):
+                self._log_body(r.id, r.pose, r.radius_m, sensing.get(r.id))
+            if self._changed(f"{base}/label", label):  # (it makes way for what comes near)
+                self._log(f"{base}/label", rr.Points2D.from_fields(positions=[label], radii=[0.0]))
             self._log(f"{base}/velocity", rr.Scalars([forward_speed(r.pose, r.vel)]))
             self._log_arm(r.id, r.arm, arms.get(r.id))
         for o in snap.objects:
             self._log_object(o)
 
+    def _changed(self, entity: str, drawn: object) -> bool:
+        """True (and noted) if `drawn`, what `entity` is to show, is not what it shows: the
+        viewer shows an entity's latest value, so an unchanged one is not logged again (a
+        recording of robots and objects at rest stays small and opens fast)."""
+        if self._drawn.get(entity, CLEARED) == drawn:
+            return False
+        self._drawn[entity] = drawn
+        return True
+
+    def _log_body(
+        self,
+        robot: int,
+        pose: tuple[float, float, float],
+        radius_m: float,
+        sensing_m: float | None,
+    ) -> None:
+        """A robot's disc, its heading and its sensing circle."""
+        rr, base, (x, y, th) = self._rr, f"robots/{robot}", pose
+        self._log(f"{base}/body", rr.Points2D.from_fields(positions=[(x, y)], radii=[radius_m]))
+        tip = (x + radius_m * math.cos(th), y + radius_m * math.sin(th))
+        heading = rr.LineStrips2D([[(x, y), tip]], radii=0.03, colors=[robot_color(robot)])
+        self._log(f"{base}/heading", heading)
+        if sensing_m is not None:  # faint: what a robot can sense, not what to look at
+            circle = rr.Ellipses2D(
+                centers=[(x, y)],
+                half_sizes=[(sensing_m, sensing_m)],
+                line_radii=0.01,
+                colors=[robot_color(robot, SENSING_ALPHA)],
+            )
+            self._log(f"{base}/sensing", circle)
+
     def _log_arm(self, robot: int, arm: tuple[float, ...], state: ArmState | None) -> None:
         entity = f"robots/{robot}/arm"
         if state is None:
-            self._clear(entity)
+            if self._changed(entity, CLEARED):
+                self._clear(entity)
             return
         limit = self.scene.deflection_m_max.get(robot, DEFLECTION_M_MAX)
         color = deflection_color(math.hypot(arm[0], arm[1]) / limit)
         line = [[state.latch_m, state.anchor_m]]
-        self._log(entity, self._rr.LineStrips2D(line, radii=0.02, colors=[color]))
+        if self._changed(entity, (state.latch_m, state.anchor_m, color)):
+            self._log(entity, self._rr.LineStrips2D(line, radii=0.02, colors=[color]))
 
     def _log_object(self, o: ObjectState) -> None:
         entity = f"world/objects/{o.id}"
+        if not self._changed(entity, RETIRED if o.retired else (o.pose, o.in_goal)):
+            return
         if o.retired:
             self._rec.log(entity, self._rr.Clear(recursive=True))
             return
