@@ -7,6 +7,7 @@ arena is drawn, the handover's roles show), not at exact pixels.
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -138,6 +139,21 @@ def test_snapshot_names_a_missing_recording_in_one_line(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["snapshot", str(tmp_path / "none.rrd"), "--at", "1"])
     assert result.exit_code == 2
     assert result.stderr.strip().count("\n") == 0 and "no such recording" in result.stderr
+
+
+def test_bench_view_opens_the_floor_and_a_recording_and_says_how_much_longer(
+    shots: dict[str, Shots],
+) -> None:
+    rrd = shots["comm"].rrd
+    result = CliRunner().invoke(app, ["bench", "view", str(rrd), "--repeat", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    figures = json.loads(result.stdout)
+    row = figures["recordings"][str(rrd)]
+    assert figures["floor_load_s"] > 0 and len(figures["floor_runs_s"]) == 1
+    over = row["load_s"] - figures["floor_load_s"]
+    assert row["load_s"] > 0 and abs(row["over_floor_s"] - over) <= 0.011  # (each rounded)
+    missing = CliRunner().invoke(app, ["bench", "view", str(rrd) + ".none"])
+    assert missing.exit_code == 2 and "no such recording" in missing.stderr
 
 
 def test_ctrl_c_ends_the_server_the_browser_and_node(shots: dict[str, Shots]) -> None:

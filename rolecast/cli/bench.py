@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from rolecast.cli.common import guard, load_or_exit, number
+from rolecast.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, fail, guard, load_or_exit, number
 from rolecast.perf.search import BENCH_SEARCH
 from rolecast.perf.world import BENCH_WORLD
 
@@ -98,6 +98,33 @@ def scale(
 
     sizes = guard(lambda: _sizes(robots))
     result = guard(lambda: perf.measure(sizes, range_m or None, seconds, seed))
+    typer.echo(json.dumps(result) if as_json else perf.report(result))
+
+
+@app.command("view")
+def view(
+    recordings: list[Path] = typer.Argument(..., help="Recordings (.rrd) to open."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    repeat: int = typer.Option(
+        3, "--repeat", callback=number("--repeat", 1), help="Times each is opened (median)."
+    ),
+) -> None:
+    """Time how long each recording takes to open in rerun's web viewer (headless Chromium),
+    beside the floor: a recording of one point, opened in turn with them in the same run."""
+    from rolecast.perf import view as perf
+    from rolecast.recording.snapshot import browser_problem
+    from rolecast.recording.tools import RecordingError
+
+    for path in recordings:
+        if not path.is_file():
+            fail(f"{path}: no such recording", EXIT_BAD_INPUT)
+    problem = browser_problem()
+    if problem is not None:
+        fail(f"bench view: {problem}", EXIT_BAD_INPUT)
+    try:
+        result = perf.measure(recordings, repeat, lambda line: typer.echo(line, err=True))
+    except RecordingError as exc:
+        fail(f"bench view: {exc}", EXIT_FAILED)
     typer.echo(json.dumps(result) if as_json else perf.report(result))
 
 

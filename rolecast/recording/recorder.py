@@ -601,3 +601,18 @@ def send_file(path: Path, url: str) -> None:
         stream.flush(timeout_sec=SEND_TIMEOUT_S)
     finally:
         stream.disconnect()
+
+
+def write_floor(path: Path) -> Path:
+    """A recording of one point at two sim times: what opening any recording costs (the
+    floor of `rolecast bench view`)."""
+    import rerun as rr
+
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id="rolecast-floor")
+    stream.save(str(path))
+    for t_s in (0.0, 1.0):
+        stream.set_time(TIMELINE, duration=t_s)
+        stream.log("world/point", rr.Points2D([[t_s, t_s]]))
+    stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    stream.disconnect()
+    return path
