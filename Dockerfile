@@ -40,7 +40,9 @@ RUN if [ -f /etc/ssl/certs/ca-certificates.crt ]; then \
          export PIP_CERT=/etc/ssl/certs/ca-certificates.crt; fi \
     && pip install --no-compile --no-deps . \
     && find /opt/venv -name '__pycache__' -prune -exec rm -rf {} + \
-    && rm -rf /root/.cache
+    && rm -rf /root/.cache \
+    && if command -v rerun >/dev/null; then rerun analytics disable >/dev/null; fi
+# (rerun's viewer sends usage analytics unless told not to: the team talks to itself only.)
 
 # Processes talk over Zenoh; a router listens on 7447, the rerun web viewer on 9090.
 EXPOSE 7447

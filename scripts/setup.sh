@@ -9,3 +9,8 @@ if [ ! -x .venv/bin/python ]; then
 fi
 extras="[$(IFS=,; echo "plot${*:+,$*}")]"
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".${extras}"
+# rerun's viewer and server send usage analytics (to tel.rerun.io) unless told not to: a run
+# here talks to this machine (and the containers it made) only.
+if [ -x .venv/bin/rerun ]; then
+  .venv/bin/rerun analytics disable >/dev/null 2>&1 || true
+fi
