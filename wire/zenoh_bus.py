@@ -782,7 +782,8 @@ class ZenohRouter:
         await self.close()
 
     def put(self, key: str, msg: Any) -> None:
-        """Publish one message from the router itself (counted failures are not raised)."""
+        """Publish one message from the router itself (a failure is not raised: what it said
+        is said again, and more, by the next)."""
         with contextlib.suppress(zenoh.ZError):
             self._session.put(key, encode(msg))
 

@@ -185,6 +185,7 @@ class WorldProcess:
         on_gone: GoneHook | None = None,
     ) -> None:
         self.cfg, self.world, self.bus = cfg, world, bus
+        self.secured = False  # a secured team's: only its router may say what it dropped
         self._on_tick, self._on_report, self._on_gone = on_tick, on_report, on_gone
         self.outcome = WorldOutcome()
         self._bodies = {r: _Body() for r in cfg.robots}
@@ -238,11 +239,12 @@ class WorldProcess:
         self._subs += [
             self.bus.subscribe(cmd_key(team, "*"), self._on_cmd),
             self.bus.subscribe(trace_key(team, "*"), self._on_trace),
-            self.bus.subscribe(router_key(team), self._on_router),
             self.bus.watch_alive(alive_key(team, "*"), self._on_alive),
             self.bus.watch_alive(ready_key(team, "*"), self._on_ready),
             self.bus.declare_alive(alive_key(team, WORLD)),
         ]
+        if self.secured:
+            self._subs.append(self.bus.subscribe(router_key(team), self._on_router))
 
     async def _wait_ready(self) -> bool:
         log.info("world: waiting for robots %s", list(self.cfg.robots))
@@ -551,6 +553,7 @@ async def run_world(
     """Open the bus, run the world until the run ends or a signal stops it."""
     async with process_bus(settings, open_timeout_s) as (bus, stop_on):
         proc = WorldProcess(cfg, world, bus, on_tick=on_tick, on_report=on_report, on_gone=on_gone)
+        proc.secured = settings.credentials is not None
         stop_on(proc.stop)
         outcome = await proc.run()
         outcome.bus = dataclasses.asdict(bus.stats)

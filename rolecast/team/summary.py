@@ -255,9 +255,10 @@ def _processes(
 
 def _drops(out: WorldOutcome, collector: Collector, robots: list[int]) -> dict[str, Any]:
     """Frames each process dropped on receive, by kind (``wire.guard``), with the frames its
-    bus could not decode and those Zenoh's access control dropped (``wire.acl_count``); a
-    robot's also count the results it took back and the observations
-    no newer than its last step (``obs_stale``: after a stall, or copies of old ones)."""
+    bus could not decode and those Zenoh's access control dropped (``wire.acl_count``; a
+    secured team's router has a row of its own); a robot's also count the results it took
+    back and the observations no newer than its last step (``obs_stale``: after a stall, or
+    copies of old ones)."""
     rows: dict[str, dict[str, int]] = {
         "world": {
             **out.receive_drops,
