@@ -21,7 +21,7 @@ from wire.zenoh_bus import free_port
 
 deny = sys.argv[1] == "deny"
 if deny:
-    assert acl_count.start()
+    assert acl_count.start(zenoh.init_log_from_env_or)
 print("before the session", flush=True)
 port = free_port()
 rules = {

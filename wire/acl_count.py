@@ -23,8 +23,7 @@ import os
 import re
 import sys
 import threading
-
-import zenoh
+from collections.abc import Callable
 
 MARK = b"Msg intercepted!"
 # One of Zenoh's drop lines, from its time stamp (colour codes or not) to its end: a line of
@@ -45,7 +44,7 @@ class _Counter:
         self._write_fd = -1
         self._thread: threading.Thread | None = None
 
-    def start(self) -> bool:
+    def start(self, init_log: Callable[[str], None]) -> bool:
         """Count from now on; False if stdout cannot be passed through a pipe (then not)."""
         if self._started:
             return True
@@ -60,7 +59,7 @@ class _Counter:
         self._thread = threading.Thread(target=self._pump, args=(read_fd,), name="acl-count")
         self._thread.daemon = True
         self._thread.start()
-        zenoh.init_log_from_env_or(LOG_FILTER)
+        init_log(LOG_FILTER)
         atexit.register(self.stop)
         return True
 
@@ -117,9 +116,11 @@ class _Counter:
 _COUNTER = _Counter()
 
 
-def start() -> bool:
-    """Count the messages Zenoh's access control drops in this process (see the module)."""
-    return _COUNTER.start()
+def start(init_log: Callable[[str], None]) -> bool:
+    """Count the messages Zenoh's access control drops in this process (see the module);
+    `init_log(filter)` turns Zenoh's log on (``zenoh.init_log_from_env_or``: `wire.zenoh_bus`
+    is where zenoh is imported)."""
+    return _COUNTER.start(init_log)
 
 
 def denied() -> int:

@@ -487,7 +487,7 @@ def _in_daemon_thread(
 async def _open_session(settings: ZenohSettings) -> zenoh.Session:
     config = make_config(settings)
     if settings.credentials is not None and settings.credentials.access_control is not None:
-        acl_count.start()  # before the session: its first links are checked already
+        acl_count.start(zenoh.init_log_from_env_or)  # before the session: its first links
     return await _in_daemon_thread(
         lambda: _open_blocking(config, settings), "zenoh-open", orphan=_close_orphan
     )
