@@ -141,6 +141,7 @@ def test_snapshot_names_a_missing_recording_in_one_line(tmp_path: Path) -> None:
     assert result.stderr.strip().count("\n") == 0 and "no such recording" in result.stderr
 
 
+@pytest.mark.slow  # two more browser starts (about 35 s)
 def test_bench_view_opens_the_floor_and_a_recording_and_says_how_much_longer(
     shots: dict[str, Shots],
 ) -> None:
