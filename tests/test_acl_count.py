@@ -47,7 +47,11 @@ got = []
 with zenoh.open(checked) as s1:
     sub = s1.declare_subscriber("test/**", lambda sample: got.append(str(sample.key_expr)))
     with zenoh.open(sender) as s2:
-        time.sleep(1.0)
+        deadline = time.monotonic() + 30
+        while "test/allowed/probe" not in got and time.monotonic() < deadline:
+            s2.put("test/allowed/probe", b"1")  # until the link is up and routes
+            time.sleep(0.1)
+        time.sleep(0.3)
         for i in range(5):
             s2.put("test/denied/x", b"1")
             s2.put("test/allowed/x", b"1")
@@ -57,6 +61,7 @@ with zenoh.open(checked) as s1:
             time.sleep(0.05)
         time.sleep(0.5)  # anything else on its way has arrived
 print()
+got = [key for key in got if key != "test/allowed/probe"]
 print(json.dumps({"got": got, "denied": acl_count.denied()}), flush=True)
 """
 
