@@ -57,7 +57,7 @@ with zenoh.open(checked) as s1:
             s2.put("test/allowed/x", b"1")
             print(f"line {i}", end="\n" if i % 2 else "", flush=True)
         deadline = time.monotonic() + 10
-        while len(got) < 5 and time.monotonic() < deadline:
+        while got.count("test/allowed/x") < 5 and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(0.5)  # anything else on its way has arrived
 print()
