@@ -183,9 +183,10 @@ class WorldProcess:
         on_tick: TickHook | None = None,
         on_report: ReportHook | None = None,
         on_gone: GoneHook | None = None,
+        secured: bool = False,
     ) -> None:
         self.cfg, self.world, self.bus = cfg, world, bus
-        self.secured = False  # a secured team's: only its router may say what it dropped
+        self.secured = secured  # a secured team's: only its router may say what it dropped
         self._on_tick, self._on_report, self._on_gone = on_tick, on_report, on_gone
         self.outcome = WorldOutcome()
         self._bodies = {r: _Body() for r in cfg.robots}
@@ -552,8 +553,15 @@ async def run_world(
 ) -> WorldOutcome:
     """Open the bus, run the world until the run ends or a signal stops it."""
     async with process_bus(settings, open_timeout_s) as (bus, stop_on):
-        proc = WorldProcess(cfg, world, bus, on_tick=on_tick, on_report=on_report, on_gone=on_gone)
-        proc.secured = settings.credentials is not None
+        proc = WorldProcess(
+            cfg,
+            world,
+            bus,
+            on_tick=on_tick,
+            on_report=on_report,
+            on_gone=on_gone,
+            secured=settings.credentials is not None,
+        )
         stop_on(proc.stop)
         outcome = await proc.run()
         outcome.bus = dataclasses.asdict(bus.stats)
