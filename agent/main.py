@@ -15,6 +15,7 @@ file Zenoh rejects) or 1 (an endpoint in use, no router to connect to).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import gc
 import logging
 import os
@@ -100,7 +101,8 @@ def main(argv: list[str]) -> int:
         print(f"error: cannot read the robot's launch file {path}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
-        path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # a directory, say: the error above says so
+            path.unlink(missing_ok=True)
     if type(launch) is not RobotLaunch:
         print(f"error: {path} is not a robot launch file", file=sys.stderr)
         return EXIT_BAD_INPUT

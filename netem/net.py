@@ -19,13 +19,17 @@ objects (200 robots: about 80,000 fewer, which the garbage collector no longer w
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import ClassVar, Protocol, TypeVar
 
 from netem.faults import LinkFaults, NetemConfig
 from netem.link import PERFECT, Link, LinkCounters
+
+try:  # CPython's own BLAKE2; hashlib would load OpenSSL too (~3.6 MB of a robot's memory)
+    from _blake2 import blake2b
+except ImportError:  # pragma: no cover - another Python
+    from hashlib import blake2b
 
 LinkKey = tuple[int, int, str]
 
@@ -45,7 +49,7 @@ M = TypeVar("M", bound=PeerMessage)
 def link_seed(seed: int, src: int, dst: int, kind: str) -> int:
     """A 64-bit seed for link src -> dst and kind, stable across processes and versions."""
     text = f"rolecast.netem:{seed}:{src}:{dst}:{kind}".encode()
-    return int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "big")
+    return int.from_bytes(blake2b(text, digest_size=8).digest(), "big")
 
 
 @dataclass(slots=True)

@@ -187,3 +187,30 @@ def test_every_module_imports_alone(top: str) -> None:
     )
     assert out.stdout.strip() == "FAILED", out.stdout + out.stderr[-3000:]
     assert len(names) > 0
+
+
+LOADED = """
+import runpy, sys
+try:
+    runpy.run_module(sys.argv.pop(1), run_name="__main__")  # no arguments: usage, exit 2
+except SystemExit:
+    pass
+heavy = ("ssl", "numpy", "pymunk", "pydantic", "typer", "rich", "rerun", "tomllib")
+print(" ".join(m for m in heavy if sys.modules.get(m) is not None))
+"""
+
+
+@pytest.mark.parametrize("entry", ["agent", "wire.zenoh_floor"])
+def test_the_lean_processes_load_nothing_they_do_not_use(entry: str) -> None:
+    """A robot process (``python -m agent``) and the bare peer standing in for one load Zenoh,
+    asyncio and the project's modules, and none of the heavy ones a robot never uses."""
+    out = subprocess.run(
+        [sys.executable, "-c", LOADED, entry],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=100,
+        check=True,
+    )
+    assert out.stdout.strip() == "", out.stdout + out.stderr[-3000:]
+    assert "usage" in out.stderr  # it got as far as its main, with every import done

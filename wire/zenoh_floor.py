@@ -13,6 +13,11 @@ CPU and memory as JSON to FILE.
 
 from __future__ import annotations
 
+import sys
+
+if __name__ == "__main__":  # a bare peer stands in for a robot: as lean (see ``agent.__main__``)
+    sys.modules.setdefault("ssl", None)  # type: ignore[arg-type]
+
 import argparse
 import json
 import struct
