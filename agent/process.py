@@ -762,7 +762,8 @@ async def run_robot(
     on_step: StepHook | None = None,
 ) -> int:
     """Open the bus, run the robot until the run ends or a signal stops it; the exit code."""
-    async with process_bus(settings, open_timeout_s) as (bus, stop_on):
+    # A robot has no use for its own messages (``_on_peer`` drops them): Zenoh keeps them.
+    async with process_bus(settings, open_timeout_s, loopback=False) as (bus, stop_on):
         robot = RobotProcess(cfg, engine, bus, netem, on_step=on_step)
         stop_on(robot.stop)
         return await robot.run()

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from wire import codec, compiled
 from wire.body import NO_OBJECT, Command, ObjectSeen, Observation, ObstacleSeen, RobotSeen
 from wire.codec import (
     DEPTH_MAX,
@@ -43,7 +44,8 @@ def vectors(size: int) -> st.SearchStrategy[tuple[Any, ...]]:
     return st.tuples(*([numbers] * size))
 
 
-states = st.builds(State, ids, counts, numbers, names, counts, vectors(3), vectors(3), data)
+heard = st.lists(st.tuples(ids, numbers), max_size=20).map(tuple)
+states = st.builds(State, ids, counts, numbers, names, counts, vectors(3), vectors(3), data, heard)
 events = st.builds(
     Event,
     ids,
@@ -105,6 +107,8 @@ def assert_floats_are_floats(msg: object) -> None:
             for item in value:
                 if dataclasses.is_dataclass(item):
                     assert_floats_are_floats(item)
+                elif f.name == "heard":  # (robot, t_s) pairs
+                    assert type(item[0]) is int and type(item[1]) is float, f.name
                 elif "float" in str(f.type):
                     assert type(item) is float, f.name
 
@@ -309,3 +313,97 @@ def test_encode_rejects_what_the_wire_cannot_carry() -> None:
         encode(RobotSeen(1, (0.0, 0.0, 0.0)))  # type: ignore[arg-type]
     with pytest.raises(EncodeError):
         encode(State(1, 1, 0.0, "r", data={"big": 2**70}))
+
+
+# --- the compiled fast path against the closures (wire.compiled) ------------------------------
+
+
+def both_decoders(obj: Any) -> tuple[object, object]:
+    """(compiled, closures) on one wire array of a known tag: each a message or "rejected"."""
+    results: list[object] = []
+    for decoder in (codec._COMPILED[obj[0]], lambda o: codec._MESSAGE_DECODERS[o[0]](o[2:])):
+        try:
+            results.append(decoder(obj))
+        except (compiled.Mismatch, DecodeError, ValueError, TypeError):
+            results.append("rejected")
+    return results[0], results[1]
+
+
+def typed(value: object) -> object:
+    """A value with the type of every part spelled out, so that 1 and 1.0 differ."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return (
+            type(value).__name__,
+            *(typed(getattr(value, f.name)) for f in dataclasses.fields(value)),
+        )
+    if isinstance(value, tuple | list):
+        return (type(value).__name__, *map(typed, value))
+    if isinstance(value, dict):
+        return {k: typed(v) for k, v in value.items()}
+    return (type(value).__name__, value)
+
+
+def assert_agree(obj: Any) -> None:
+    fast, slow = both_decoders(obj)
+    assert typed(fast) == typed(slow)
+
+
+def replace_somewhere(wire: Any, draw: st.DataObject) -> Any:
+    """The array with one value, at any depth, replaced by an arbitrary wire object."""
+    if not isinstance(wire, list | dict) or not wire or draw.draw(st.integers(0, 3)) == 0:
+        return draw.draw(wire_objects | wire_scalars)
+    if isinstance(wire, dict):
+        key = draw.draw(st.sampled_from(sorted(wire, key=repr)))
+        return {**wire, key: replace_somewhere(wire[key], draw)}
+    index = draw.draw(st.integers(0, len(wire) - 1))
+    return [*wire[:index], replace_somewhere(wire[index], draw), *wire[index + 1 :]]
+
+
+@FUZZ
+@given(messages)
+def test_compiled_and_closures_give_the_same_message(msg: WireMessage) -> None:
+    assert_agree(wire_list(msg))
+    assert codec._COMPILED[msg.TYPE](wire_list(msg)) == msg
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(messages, st.data())
+def test_compiled_and_closures_accept_and_reject_alike(
+    msg: WireMessage, draw: st.DataObject
+) -> None:
+    wire = wire_list(msg)
+    index = draw.draw(st.integers(2, len(wire) - 1))
+    wire[index] = replace_somewhere(wire[index], draw)
+    assert_agree(wire)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"pose": [1, 2, 3]},  # ints where floats are declared: floats out
+        {"pose": [1.0, True, 3.0]},  # a bool is not a number
+        {"t_s": 2},
+        {"term": 1.0},  # a float is not an int
+        {"heard": [[1, 2]]},
+        {"heard": [[1, 2.0, 3]]},
+        {"heard": [[True, 2.0]]},
+        {"data": {"a": 1, "b": 1.5, "c": True, "d": "x"}},  # each keeps its type
+        {"data": {"a": None}},
+        {"data": {"": 1}},
+        {"pose": [1.0, math.nan, 0.0]},  # the dataclass's own check
+        {"role": ""},
+    ],
+)
+def test_compiled_and_closures_agree_on_edge_cases(change: dict[str, Any]) -> None:
+    fields = [f.name for f in dataclasses.fields(State)]
+    wire = wire_list(State(1, 2, 0.5, "r", heard=((3, 0.25),)))
+    for name, value in change.items():
+        wire[2 + fields.index(name)] = value
+    assert_agree(wire)
+
+
+@FUZZ
+@given(messages)
+def test_compiled_encoders_write_what_the_field_walk_writes(msg: WireMessage) -> None:
+    walked = [msg.TYPE, SCHEMA_VERSION, *codec._field_values(msg)]
+    assert msgpack.packb(codec._ENCODERS[type(msg)](msg)) == msgpack.packb(walked)

@@ -125,6 +125,25 @@ async def warm_up(sender: ZenohBus, key: str, got: list[Any]) -> None:
 
 
 @pytest.mark.asyncio
+@pytest.mark.parametrize("loopback", [True, False])
+async def test_own_messages_come_back_unless_the_bus_says_no_loopback(
+    net: Net, loopback: bool
+) -> None:
+    a, b = await net.pair(loopback=loopback)
+    key = f"rc/{TEAM}/robot/1/state"
+    at_a: list[Any] = []
+    at_b: list[Any] = []
+    a.subscribe(key, lambda _key, msg: at_a.append(msg))
+    b.subscribe(key, lambda _key, msg: at_b.append(msg))
+    await until(lambda: bool(at_b), poke=lambda: a.publish(key, state(0)))  # b is known to a
+    a.publish(key, state(5))
+    await until(lambda: state(5) in at_b)
+    await asyncio.sleep(0.2)  # time enough for a's own copy, if it comes
+    assert (state(5) in at_a) is loopback
+    assert a.stats.published >= 2
+
+
+@pytest.mark.asyncio
 async def test_two_peers_exchange_state_and_event_on_the_loop_thread(net: Net) -> None:
     a, b = await net.pair()
     loop_thread = threading.get_ident()

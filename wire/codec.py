@@ -13,7 +13,10 @@ field count, then each field against its declared type. Finally the dataclass's 
 process can drop and count a bad message with a single ``except``.
 
 Per-type decoders are built once, at import, from ``dataclasses.fields`` and
-``typing.get_type_hints``; adding a message type means adding it to ``MESSAGE_TYPES``.
+``typing.get_type_hints``; adding a message type means adding it to ``MESSAGE_TYPES``. They
+are built twice: as closures, one per field type (the reference, which names what is wrong),
+and compiled into one function per message (``wire.compiled``), which well-formed messages
+take; a message the compiled one rejects is decoded again by the closures for the error.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import Any, cast
 
 import msgpack
 
+from wire import compiled
 from wire.body import SEEN_MAX, Command, Observation
 from wire.messages import (
     DATA_ITEMS_MAX,
@@ -86,9 +90,10 @@ _MESSAGE_CLASSES = tuple(MESSAGE_TYPES.values())
 
 def encode(msg: WireMessage) -> bytes:
     """Serialise a registered message to msgpack bytes."""
-    if type(msg) not in _MESSAGE_CLASSES:
+    encoder = _ENCODERS.get(type(msg))
+    if encoder is None:
         raise EncodeError(f"not a registered message type: {type(msg).__name__}")
-    body = [msg.TYPE, SCHEMA_VERSION, *_field_values(msg)]
+    body = encoder(msg)
     try:
         data: bytes = msgpack.packb(body, use_bin_type=True)
     except (OverflowError, TypeError, ValueError) as exc:
@@ -183,6 +188,10 @@ def _decode_message(obj: object) -> WireMessage:
         raise DecodeError(f"unknown message type {tag!r}")
     if type(version) is not int or version != SCHEMA_VERSION:
         raise DecodeError(f"{tag}: schema version {version!r}, expected {SCHEMA_VERSION}")
+    try:
+        return cast(WireMessage, _COMPILED[tag](obj))
+    except (compiled.Mismatch, *_DECODE_FAILURES):
+        pass  # the closures below find the same fault, and name it
     return cast(WireMessage, decoder(obj[2:]))
 
 
@@ -307,3 +316,6 @@ def _build(hint: object) -> Decoder:
 
 
 _MESSAGE_DECODERS: dict[str, Decoder] = {tag: _dataclass(cls) for tag, cls in MESSAGE_TYPES.items()}
+# The same rules compiled into one function per message (``wire.compiled``): the fast path.
+_COMPILED = compiled.decoders(MESSAGE_TYPES, 2, _build)
+_ENCODERS = compiled.encoders(MESSAGE_TYPES, SCHEMA_VERSION, _to_wire)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 SCHEMA_VERSION = 1
 BROADCAST = -1
@@ -34,6 +34,7 @@ STR_LEN_MAX = 256
 HEARD_MAX = 64  # entries of a State's ``heard``
 
 Scalar = bool | int | float | str
+_isfinite = math.isfinite
 
 
 class MessageError(ValueError):
@@ -71,22 +72,29 @@ def check_vector(name: str, value: tuple[float, ...], size: int) -> None:
     """Raise MessageError unless value is a tuple of `size` finite numbers."""
     if type(value) is not tuple or len(value) != size:
         raise MessageError(f"{name}: must be a tuple of {size} numbers")
-    for i, x in enumerate(value):
-        check_float(f"{name}[{i}]", x)
+    for x in value:
+        if type(x) is not float or not _isfinite(x):
+            check_float(f"{name}[{value.index(x)}]", x)  # an int passes here too
 
 
 def check_data(name: str, data: Mapping[str, Scalar]) -> None:
     """Raise MessageError unless data is a small flat mapping of names to scalars."""
     if not isinstance(data, Mapping) or len(data) > DATA_ITEMS_MAX:
         raise MessageError(f"{name}: must be a mapping of at most {DATA_ITEMS_MAX} items")
-    for key, value in data.items():
-        check_name(f"{name} key", key)
-        if type(value) is str:
+    items: Mapping[str, Any] = data  # its values' types are checked here
+    for key, value in items.items():
+        if type(key) is not str or not 0 < len(key) <= NAME_LEN_MAX:
+            check_name(f"{name} key", key)
+        kind = type(value)
+        if kind is float or kind is int:
+            if not _isfinite(value):
+                check_float(f"{name}[{key}]", value)
+        elif kind is str:
             if len(value) > STR_LEN_MAX:
                 raise MessageError(f"{name}[{key}]: string longer than {STR_LEN_MAX}")
-        elif isinstance(value, float | int) and type(value) is not bool:
+        elif isinstance(value, float | int) and kind is not bool:  # a subclass of either
             check_float(f"{name}[{key}]", value)
-        elif type(value) is not bool:
+        elif kind is not bool:
             raise MessageError(f"{name}[{key}]: must be bool, int, float or str")
 
 

@@ -41,7 +41,9 @@ its own Zenoh priority: role exchange (Event, Ack) above the body loop (Observat
 above the periodic State broadcasts, which double as heartbeats, above a robot's trace
 reports (Events on its ``.../trace`` key, `wire.team.TRACE_SUFFIX`; batched). Exchange messages are
 also *express* (sent without waiting to fill a batch). As with ``MemoryBus``, a process's own
-subscriptions receive what it publishes.
+subscriptions receive what it publishes, unless the bus is opened with ``loopback=False``: a
+robot's are (it drops its own messages anyway), so Zenoh does not hand each of its States and
+Events back to it, for a thread wake-up and a decode to throw away.
 
 **Configuration** (``make_config``): explicit endpoints, multicast scouting off unless asked,
 gossip on so peers that each know one endpoint still find each other (a peer that others
@@ -531,9 +533,11 @@ class ZenohBus:
         *,
         queue_max: int = QUEUE_MAX,
         queue_bytes_max: int = QUEUE_BYTES_MAX,
+        loopback: bool = True,
     ) -> None:
         self._session = session
         self._loop = loop
+        self._destination = zenoh.Locality.ANY if loopback else zenoh.Locality.REMOTE
         self._inbox = _Inbox(loop, queue_max, queue_bytes_max)
         self._inbox.drain = self._drain
         self._publishers: dict[tuple[str, Lane], zenoh.Publisher] = {}
@@ -552,13 +556,16 @@ class ZenohBus:
         *,
         queue_max: int = QUEUE_MAX,
         queue_bytes_max: int = QUEUE_BYTES_MAX,
+        loopback: bool = True,
     ) -> ZenohBus:
         """Open a session (off the loop thread); raise ZenohOpenError or ZenohConfigError."""
         if queue_max < 1 or queue_bytes_max < SIZE_MAX_BYTES:
             raise ValueError("queue_max must be >= 1 and queue_bytes_max >= SIZE_MAX_BYTES")
         session = await _open_session(settings)
         loop = asyncio.get_running_loop()
-        return cls(session, loop, queue_max=queue_max, queue_bytes_max=queue_bytes_max)
+        return cls(
+            session, loop, queue_max=queue_max, queue_bytes_max=queue_bytes_max, loopback=loopback
+        )
 
     async def __aenter__(self) -> Self:
         return self
@@ -621,6 +628,7 @@ class ZenohBus:
                 congestion_control=zenoh.CongestionControl.DROP,
                 priority=_PRIORITY[lane],
                 express=lane is Lane.EXCHANGE,
+                allowed_destination=self._destination,
             )
         except zenoh.ZError as exc:
             raise ValueError(f"cannot publish on {key!r}: {_zenoh_reason(exc)}") from None
@@ -802,15 +810,16 @@ StopOn = Callable[[Callable[[], None]], None]
 
 @contextlib.asynccontextmanager
 async def process_bus(
-    settings: ZenohSettings, open_timeout_s: float
+    settings: ZenohSettings, open_timeout_s: float, *, loopback: bool = True
 ) -> AsyncIterator[tuple[ZenohBus, StopOn]]:
-    """A process shell's bus, and how to have SIGTERM/SIGINT call its stop().
+    """A process shell's bus (``loopback`` as ``ZenohBus``'s), and how to have SIGTERM/SIGINT
+    call its stop().
 
     At the end the signal handlers from before come back (asyncio would leave the default ones
     behind; a recording's flush, say, must still run on a signal while the bus closes), then the
     bus closes, bounded.
     """
-    bus = await asyncio.wait_for(ZenohBus.open(settings), open_timeout_s)
+    bus = await asyncio.wait_for(ZenohBus.open(settings, loopback=loopback), open_timeout_s)
     loop = asyncio.get_running_loop()
     before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
 
