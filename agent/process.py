@@ -72,7 +72,7 @@ import logging
 import math
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -108,8 +108,9 @@ from wire.team import (
     REPORT_PHASE,
     REPORT_SENT_BY_NAME,
     REPORT_STATE,
-    REPORT_TRANSITION,
+    REPORT_TRANSITIONS,
     RESEND,
+    TRANSITIONS_PER_REPORT,
     WORLD,
     WORLD_ID,
     MirrorValue,
@@ -118,6 +119,7 @@ from wire.team import (
     result_key,
     robot_of,
     trace_key,
+    transitions_data,
     usage,
 )
 from wire.zenoh_bus import ZenohSettings, process_bus
@@ -197,10 +199,16 @@ class Reporter:
             if event is not None:
                 self._bus.publish(self._key, event)
 
-    def transition(self, t: Transition) -> None:
-        """Report one transition."""
-        data = {"source": t.source, "target": t.target, "kind": t.kind.value}
-        self.send(REPORT_TRANSITION, t.t_s, {**data, "reason": _short(t.reason)})
+    def transitions(self, ts: Sequence[Transition]) -> None:
+        """Report a step's transitions, in order: one report for up to
+        ``TRANSITIONS_PER_REPORT`` of them at one time, rather than one each (a robot takes a
+        self-transition on most messages it hears: a put saved per message)."""
+        for _t_s, same in itertools.groupby(ts, key=lambda t: t.t_s):
+            batch = list(same)
+            for i in range(0, len(batch), TRANSITIONS_PER_REPORT):
+                chunk = batch[i : i + TRANSITIONS_PER_REPORT]
+                rows = [(t.source, t.target, t.kind.value, t.reason) for t in chunk]
+                self.send(REPORT_TRANSITIONS, chunk[0].t_s, transitions_data(rows))
 
     def event(self, e: EngineEvent) -> None:
         """Report one engine event."""
@@ -641,8 +649,8 @@ class RobotProcess:
                 self.reporter.state(now_s, state[0], dict(zip(mirror, state[1], strict=True)))
         self.bus.publish(cmd_key(team, me), result.command)
         self._cmd_wall_s = self._wall()
-        for t in result.transitions:
-            self.reporter.transition(t)
+        if result.transitions:
+            self.reporter.transitions(result.transitions)
         for e in result.events:
             self.reporter.event(e)
 

@@ -43,14 +43,18 @@ from wire.team import (
     REPORT_FINAL,
     REPORT_SENT_BY_NAME,
     REPORT_TRANSITION,
+    REPORT_TRANSITIONS,
     RESEND,
     RESULT,
     ROUTER_DROPS,
     ROUTER_DROPS_MAX,
+    TRANSITIONS_PER_REPORT,
     WORLD_ID,
     result_key,
     robot_of,
     trace_key,
+    transitions_data,
+    transitions_rows,
 )
 from world.inbound import REPORT_AHEAD_MAX, WorldInbound
 from world.sim import WorldSim
@@ -269,6 +273,37 @@ def test_the_collector_drops_reports_it_could_not_read_and_keeps_the_first_of_a_
     final = Event(1, 7, 2.0, 0, REPORT_FINAL, data={"n_reports": 7, "sent": 3, "mode": "Lead"})
     collector.add("k", final)
     assert collector.final(1)["sent"] == 3 and collector.missing(1) == 5
+
+
+def test_a_steps_transitions_travel_in_one_report_and_come_out_in_order() -> None:
+    rows = [("Follow", "Follow", "self", "heard offer"), ("Follow", "Lead", "reallocation", "mu")]
+    assert transitions_rows(transitions_data(rows)) == rows
+    with pytest.raises(ValueError, match="more than"):
+        transitions_data([rows[0]] * (TRANSITIONS_PER_REPORT + 1))
+    collector = Collector()
+    # Robot 2's report of t=1 comes first, robot 1's two reports of t=1 after; another at t=0.5.
+    collector.add("k", Event(2, 1, 1.0, 0, REPORT_TRANSITIONS, data=transitions_data(rows[:1])))
+    collector.add("k", Event(1, 2, 1.0, 0, REPORT_TRANSITIONS, data=transitions_data(rows[1:])))
+    collector.add("k", Event(1, 1, 1.0, 0, REPORT_TRANSITIONS, data=transitions_data(rows)))
+    collector.add("k", Event(1, 3, 0.5, 0, REPORT_TRANSITION, data=TRANSITION))
+    got = [(t.t_s, t.robot, t.target, t.reason) for t in collector.trace({}).transitions]
+    assert got == [
+        (0.5, 1, "Lead", TRANSITION["reason"]),
+        (1.0, 1, "Follow", "heard offer"),
+        (1.0, 1, "Lead", "mu"),
+        (1.0, 1, "Lead", "mu"),
+        (1.0, 2, "Follow", "heard offer"),
+    ]
+    unreadable = [
+        {},  # no transition
+        {**transitions_data(rows), "kind1": "teleport"},
+        {**transitions_data(rows), "extra": "x"},
+        {k: v for k, v in transitions_data(rows).items() if k != "reason1"},
+        {**transitions_data(rows[:1]), "source0": 3},
+    ]
+    for i, data in enumerate(unreadable):
+        collector.add("k", Event(3, 1 + i, 1.0, 0, REPORT_TRANSITIONS, data=data))
+    assert collector.malformed == len(unreadable)
 
 
 def test_a_latency_histogram_ignores_buckets_named_with_unicode_digits() -> None:

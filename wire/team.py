@@ -13,7 +13,8 @@ protect it like everything else:
     the world's liveliness token (robots use ``wire.bus.alive_key`` with their id).
 ``rc/<team>/robot/<id>/trace``
     ``Event`` reports from robot ``<id>`` to whoever builds the run's summary (the world):
-    one per transition and engine event as they happen, peer-loss notices, and a final
+    one per step's transitions (``transitions``: the step's, in order, up to
+    ``TRANSITIONS_PER_REPORT`` a report) and per engine event, peer-loss notices, and a final
     report when the run ends. Reports never pass the lossy-link layer: they are the
     experiment's instrumentation, not robot-to-robot communication.
 ``rc/<team>/world/result``
@@ -52,7 +53,8 @@ report (highest ``seq``) is the state: one that arrives late or twice is ignored
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+import typing
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from wire.guard import key_id
@@ -62,6 +64,9 @@ WORLD_ID = 0
 WORLD = "world"
 
 REPORT_TRANSITION = "transition"  # data: source, target, kind, reason
+REPORT_TRANSITIONS = "transitions"  # a step's transitions in order: source<i>, target<i>, ...
+TRANSITION_FIELDS = ("source", "target", "kind", "reason")
+TRANSITIONS_PER_REPORT = DATA_ITEMS_MAX // len(TRANSITION_FIELDS)
 REPORT_EVENT = "engine_event"  # data: kind, detail
 REPORT_PEER_LOST = "peer_lost"  # data: peer, reason, wall_s
 REPORT_PEER_BACK = "peer_back"  # data: peer, wall_s
@@ -77,6 +82,31 @@ RESEND = "resend"  # from the world to one robot (dest): data "s<i>" -> report n
 
 
 MirrorValue = bool | int | float | str | tuple[float, ...] | None  # an engine variable's value
+
+
+def transitions_data(rows: Sequence[Sequence[str]]) -> dict[str, Scalar]:
+    """A ``transitions`` report's data: the (source, target, kind, reason) of each of `rows`
+    (at most ``TRANSITIONS_PER_REPORT``), field and index in each key: ``source0``, ..."""
+    if len(rows) > TRANSITIONS_PER_REPORT:
+        raise ValueError(f"transitions: {len(rows)} rows, more than {TRANSITIONS_PER_REPORT}")
+    data: dict[str, Scalar] = {}
+    for i, row in enumerate(rows):
+        for name, value in zip(TRANSITION_FIELDS, row, strict=True):
+            data[f"{name}{i}"] = value[:STR_LEN_MAX]
+    return data
+
+
+def transitions_rows(data: Mapping[str, Scalar]) -> list[tuple[str, str, str, str]] | None:
+    """The rows of a ``transitions`` report's data, in order; None unless it is exactly what
+    ``transitions_data`` makes (every field of rows 0..n-1 a string, nothing else)."""
+    n, extra = divmod(len(data), len(TRANSITION_FIELDS))
+    rows = []
+    for i in range(n):
+        row = tuple(data.get(f"{name}{i}") for name in TRANSITION_FIELDS)
+        if extra or not all(type(v) is str for v in row):
+            return None
+        rows.append(typing.cast(tuple[str, str, str, str], row))
+    return rows
 
 
 def encode_state(mode: str, values: Mapping[str, MirrorValue]) -> dict[str, Scalar]:

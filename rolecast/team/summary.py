@@ -51,7 +51,9 @@ from wire.team import (
     REPORT_SENT_BY_NAME,
     REPORT_STATE,
     REPORT_TRANSITION,
+    REPORT_TRANSITIONS,
     decode_state,
+    transitions_rows,
 )
 from world.process import WorldConfig, WorldOutcome
 from world.sim import WorldSim
@@ -133,7 +135,12 @@ class Collector:
     def trace(self, initial: Mapping[int, str]) -> Trace:
         """The run's trace, in bench mode's order."""
         trace = Trace(initial=dict(initial))
-        trace.transitions = [_transition(e) for e in self._all(REPORT_TRANSITION)]
+        rows = [
+            (e.t_s, e.sender, e.seq, i, _transition(e.t_s, e.sender, row))
+            for e in self._all(REPORT_TRANSITION) + self._all(REPORT_TRANSITIONS)
+            for i, row in enumerate(_rows(e))
+        ]
+        trace.transitions = [row[-1] for row in sorted(rows, key=lambda r: r[:4])]
         trace.events = [_engine_event(e) for e in self._all(REPORT_EVENT)]
         return trace
 
@@ -199,6 +206,9 @@ def well_formed(e: Event) -> bool:
     if e.name in _TEXT_FIELDS:
         texts = all(type(d.get(k)) is str for k in _TEXT_FIELDS[e.name])
         return texts and (e.name != REPORT_TRANSITION or d["kind"] in EDGE_KINDS)
+    if e.name == REPORT_TRANSITIONS:
+        rows = transitions_rows(d)
+        return bool(rows) and all(row[2] in EDGE_KINDS for row in rows or ())
     if e.name == REPORT_FINAL:
         numbers = all(isinstance(v, int | float) for k, v in d.items() if k != "mode")
         return numbers and type(d.get("n_reports")) is int
@@ -207,10 +217,17 @@ def well_formed(e: Event) -> bool:
     return True
 
 
-def _transition(e: Event) -> Transition:
+def _rows(e: Event) -> list[tuple[str, str, str, str]]:
+    """The (source, target, kind, reason) of each transition a well-formed report carries."""
+    if e.name == REPORT_TRANSITIONS:
+        return transitions_rows(e.data) or []
     d = e.data
-    kind = EdgeKind(str(d["kind"]))
-    return Transition(e.t_s, e.sender, str(d["source"]), str(d["target"]), kind, str(d["reason"]))
+    return [(str(d["source"]), str(d["target"]), str(d["kind"]), str(d["reason"]))]
+
+
+def _transition(t_s: float, robot: int, row: tuple[str, str, str, str]) -> Transition:
+    source, target, kind, reason = row
+    return Transition(t_s, robot, source, target, EdgeKind(kind), reason)
 
 
 def _engine_event(e: Event) -> EngineEvent:
