@@ -582,7 +582,8 @@ class RobotProcess:
         world's tick (robots spread evenly over the tick's second half), timed from the
         tick's publication (``agent.timeline.TickClock``), not from this robot's step, which
         the burst itself delays. A beat whose time had not come by the next observation
-        (the robot ran late) gives way to that tick's, at its phase: never sent in the burst.
+        (the robot ran late) gives way to that tick's, at its phase: never sent in the burst;
+        nor is the first, before the schedule is known (it waits for the next observation).
         The stamp is still the step's sim time.
         """
         pending = self._beat_pending
@@ -591,6 +592,8 @@ class RobotProcess:
             self._beat_pending = None
         elif obs.t_s < self._next_beat_s:
             return
+        if self._loop is not None and not self.clock.ready:
+            return  # no schedule to find a phase in yet (one observation): the next step's beat
         self._next_beat_s = obs.t_s + self.cfg.heartbeat_period_s
         delay_s = self._until_phase(obs.t_s, self._beat_phase)
         if self._loop is None or delay_s <= 0.0:
