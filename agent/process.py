@@ -229,10 +229,18 @@ def _due(inbox: list[PeerMessage], now_s: float) -> tuple[list[PeerMessage], lis
     return due, [m for m in inbox if now_s <= m.t_s <= now_s + HOLD_MAX_S]
 
 
-def _phase(robot: int, peers: tuple[int, ...]) -> float:
-    """This robot's heartbeat phase, a fraction of the tick in [BEAT_FIRST, BEAT_LAST)."""
+def _slot(robot: int, peers: tuple[int, ...]) -> float:
+    """This robot's place in [0, 1) among its team's heartbeats (evenly, by id)."""
     team = sorted({robot, *peers})
-    return BEAT_FIRST + (BEAT_LAST - BEAT_FIRST) * team.index(robot) / len(team)
+    return team.index(robot) / len(team)
+
+
+def _beat_at(slot: float, ticks: int) -> tuple[int, float]:
+    """(tick, phase) of a heartbeat slot when a heartbeat period spans `ticks` ticks: which
+    of them (0..ticks-1) and where in its quiet part, [BEAT_FIRST, BEAT_LAST). The team's
+    beats are spread over every tick of the period, not all sent in one of them."""
+    tick, within = divmod(slot * ticks, 1.0)
+    return int(tick), BEAT_FIRST + (BEAT_LAST - BEAT_FIRST) * within
 
 
 def _short(text: str) -> str:
@@ -346,7 +354,8 @@ class RobotProcess:
         self._next_beat_s = 0.0
         self._beats = 0
         self._beat_pending: tuple[asyncio.TimerHandle, Observation] | None = None
-        self._beat_phase = _phase(cfg.robot, engine.peers)
+        self._beat_slot = _slot(cfg.robot, engine.peers)
+        self._beat_phase = _beat_at(self._beat_slot, 1)[1]  # set when the tick is known
         self._flush_pending: asyncio.TimerHandle | None = None
         self._started = asyncio.Event()
         # Ordered by start time: of two processes with one id, the later one gives way.
@@ -579,7 +588,9 @@ class RobotProcess:
 
         The whole team steps at once on each tick's observations; heartbeats sent then would
         all arrive while every robot is busy. Each robot sends its own at its phase of the
-        world's tick (robots spread evenly over the tick's second half), timed from the
+        world's tick (robots spread evenly over the quiet part of the ticks a heartbeat
+        period spans: with beats every 0.25 s and ticks every 0.2 s, half the team beats in
+        one tick and half in the next), timed from the
         tick's publication (``agent.timeline.TickClock``), not from this robot's step, which
         the burst itself delays. A beat whose time had not come by the next observation
         (the robot ran late) gives way to that tick's, at its phase: never sent in the burst;
@@ -594,12 +605,22 @@ class RobotProcess:
             return
         if self._loop is not None and not self.clock.ready:
             return  # no schedule to find a phase in yet (one observation): the next step's beat
+        if self._beats == 0 and self.clock.ready and not self._first_beat_tick(obs.t_s):
+            return
         self._next_beat_s = obs.t_s + self.cfg.heartbeat_period_s
         delay_s = self._until_phase(obs.t_s, self._beat_phase)
         if self._loop is None or delay_s <= 0.0:
             self._beat(obs)
         else:
             self._beat_pending = (self._loop.call_later(delay_s, self._beat, obs), obs)
+
+    def _first_beat_tick(self, t_s: float) -> bool:
+        """Whether tick `t_s` is this robot's tick of its first heartbeat period (its phase
+        set meanwhile): a period that spans two ticks has half the team beat in each."""
+        tick_s = self.clock.tick_sim_s or 0.0
+        ticks = max(1, math.ceil(self.cfg.heartbeat_period_s / tick_s - 1e-9)) if tick_s else 1
+        mine, self._beat_phase = _beat_at(self._beat_slot, ticks)
+        return ticks == 1 or round(t_s / tick_s) % ticks == mine
 
     def _until_phase(self, t_s: float, phase: float) -> float:
         """Wall seconds from now to `phase` (0..1) of tick `t_s` (0 if unknown or past)."""
