@@ -6,7 +6,8 @@ engine's spec, the lossy-link layer's configuration and seed). It writes that to
 file and replaces itself (``exec``, same pid) with this module, which reads and deletes the
 file and runs the robot. So a running robot process holds only the role engine, the shell,
 the lossy-link layer and Zenoh in memory: no scenario loader, pydantic, numpy, physics or
-command-line framework (about 20 MB less per robot than the process that resolved it).
+command-line framework (about 20 MB less per robot than the process that resolved it), and
+not Python's ssl module either (``agent.__main__``).
 
 Errors a user can cause print one line, as the other commands do, and exit 2 (a Zenoh config
 file Zenoh rejects) or 1 (an endpoint in use, no router to connect to).

@@ -3,6 +3,7 @@ histogram, the robot's hold of early messages, and manipulation's reaction to a 
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import pytest
 from agent.automaton.model import EdgeKind
 from agent.engine import RoleEngine, Transition
 from agent.liveness import Liveness, heartbeat_deadline_s
-from agent.process import HOLD_MAX_S, _due
+from agent.process import BEAT_FIRST, BEAT_LAST, HOLD_MAX_S, _beat_at, _due, _slot
 from netem.faults import LinkFaults, NetemConfig
 from netem.net import Netem
 from rolecast.seeds import child_seed
@@ -173,3 +174,16 @@ def test_a_robot_still_stopped_at_the_end_holds_its_role_only_to_its_lease() -> 
     again = Trace({2: "Follow"}, [lead(0.1, 2, "Follow"), lead(9.0, 2, "Follow")])
     _end_the_silent(again, {2: 4.7}, 0.9, 23.0)
     assert all(t.target != SILENT for t in again.transitions)
+
+
+@pytest.mark.parametrize("ticks", [1, 2, 3])
+def test_a_teams_heartbeats_are_spread_over_every_tick_of_a_period(ticks: int) -> None:
+    team = tuple(range(1, 21))
+    beats = [_beat_at(_slot(r, tuple(p for p in team if p != r)), ticks) for r in team]
+    per_tick = [sorted(phase for tick, phase in beats if tick == k) for k in range(ticks)]
+    counts = [len(phases) for phases in per_tick]
+    assert sum(counts) == len(team) and max(counts) - min(counts) <= 1
+    for phases in per_tick:
+        assert all(BEAT_FIRST <= phase < BEAT_LAST for phase in phases)
+        gaps = [b - a for a, b in itertools.pairwise(phases)]
+        assert min(gaps) >= (BEAT_LAST - BEAT_FIRST) * ticks / len(team) * 0.99  # none together
