@@ -172,19 +172,24 @@ print("FAILED", " ".join(failed))
 """
 
 
-@pytest.mark.parametrize("top", PACKAGES)
-def test_every_module_imports_alone(top: str) -> None:
-    """Each module in a process that has imported nothing of the project: a child forked from
-    an interpreter that has run only the standard library's import machinery."""
-    names = sorted(n for n in MODULES if n.split(".")[0] == top)
-    out = subprocess.run(
-        [sys.executable, "-c", IMPORT_EACH, *names],
+def _python(code: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run `code` in a fresh interpreter from the repository root (it must exit 0)."""
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=100,
         check=True,
     )
+
+
+@pytest.mark.parametrize("top", PACKAGES)
+def test_every_module_imports_alone(top: str) -> None:
+    """Each module in a process that has imported nothing of the project: a child forked from
+    an interpreter that has run only the standard library's import machinery."""
+    names = sorted(n for n in MODULES if n.split(".")[0] == top)
+    out = _python(IMPORT_EACH, *names)
     assert out.stdout.strip() == "FAILED", out.stdout + out.stderr[-3000:]
     assert len(names) > 0
 
@@ -204,13 +209,6 @@ print(" ".join(m for m in heavy if sys.modules.get(m) is not None))
 def test_the_lean_processes_load_nothing_they_do_not_use(entry: str) -> None:
     """A robot process (``python -m agent``) and the bare peer standing in for one load Zenoh,
     asyncio and the project's modules, and none of the heavy ones a robot never uses."""
-    out = subprocess.run(
-        [sys.executable, "-c", LOADED, entry],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=100,
-        check=True,
-    )
+    out = _python(LOADED, entry)
     assert out.stdout.strip() == "", out.stdout + out.stderr[-3000:]
     assert "usage" in out.stderr  # it got as far as its main, with every import done
