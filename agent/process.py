@@ -605,8 +605,11 @@ class RobotProcess:
             return
         if self._loop is not None and not self.clock.ready:
             return  # no schedule to find a phase in yet (one observation): the next step's beat
-        if self._beats == 0 and self.clock.ready and not self._first_beat_tick(obs.t_s):
-            return
+        if self._beats == 0 and self.clock.ready:  # the first: its tick and phase, known now
+            ticks = self._ticks_per_beat()
+            tick, self._beat_phase = _beat_at(self._beat_slot, ticks)
+            if round(obs.t_s / (self.clock.tick_sim_s or 1.0)) % ticks != tick:
+                return
         self._next_beat_s = obs.t_s + self.cfg.heartbeat_period_s
         delay_s = self._until_phase(obs.t_s, self._beat_phase)
         if self._loop is None or delay_s <= 0.0:
@@ -614,13 +617,10 @@ class RobotProcess:
         else:
             self._beat_pending = (self._loop.call_later(delay_s, self._beat, obs), obs)
 
-    def _first_beat_tick(self, t_s: float) -> bool:
-        """Whether tick `t_s` is this robot's tick of its first heartbeat period (its phase
-        set meanwhile): a period that spans two ticks has half the team beat in each."""
-        tick_s = self.clock.tick_sim_s or 0.0
-        ticks = max(1, math.ceil(self.cfg.heartbeat_period_s / tick_s - 1e-9)) if tick_s else 1
-        mine, self._beat_phase = _beat_at(self._beat_slot, ticks)
-        return ticks == 1 or round(t_s / tick_s) % ticks == mine
+    def _ticks_per_beat(self) -> int:
+        """How many ticks a heartbeat period spans (1 until the tick is known)."""
+        tick_s = self.clock.tick_sim_s
+        return max(1, math.ceil(self.cfg.heartbeat_period_s / tick_s - 1e-9)) if tick_s else 1
 
     def _until_phase(self, t_s: float, phase: float) -> float:
         """Wall seconds from now to `phase` (0..1) of tick `t_s` (0 if unknown or past)."""

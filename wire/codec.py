@@ -82,7 +82,6 @@ class EncodeError(ValueError):
 MESSAGE_TYPES: dict[str, type] = {
     cls.TYPE: cls for cls in (State, Event, Ack, Observation, Command)
 }
-_MESSAGE_CLASSES = tuple(MESSAGE_TYPES.values())
 
 
 # --- encoding -----------------------------------------------------------------------------

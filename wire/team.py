@@ -100,10 +100,12 @@ def transitions_rows(data: Mapping[str, Scalar]) -> list[tuple[str, str, str, st
     """The rows of a ``transitions`` report's data, in order; None unless it is exactly what
     ``transitions_data`` makes (every field of rows 0..n-1 a string, nothing else)."""
     n, extra = divmod(len(data), len(TRANSITION_FIELDS))
+    if extra:
+        return None
     rows = []
     for i in range(n):
         row = tuple(data.get(f"{name}{i}") for name in TRANSITION_FIELDS)
-        if extra or not all(type(v) is str for v in row):
+        if not all(type(v) is str for v in row):
             return None
         rows.append(typing.cast(tuple[str, str, str, str], row))
     return rows

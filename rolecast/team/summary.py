@@ -208,7 +208,7 @@ def well_formed(e: Event) -> bool:
         return texts and (e.name != REPORT_TRANSITION or d["kind"] in EDGE_KINDS)
     if e.name == REPORT_TRANSITIONS:
         rows = transitions_rows(d)
-        return bool(rows) and all(row[2] in EDGE_KINDS for row in rows or ())
+        return rows is not None and len(rows) > 0 and all(r[2] in EDGE_KINDS for r in rows)
     if e.name == REPORT_FINAL:
         numbers = all(isinstance(v, int | float) for k, v in d.items() if k != "mode")
         return numbers and type(d.get("n_reports")) is int
